@@ -1,0 +1,308 @@
+//! The leader's and a follower's controller: what each process runs once per tick, and what the
+//! in-process simulator runs for every robot. Pure: no clock, no I/O.
+
+use crate::control::{Correction, gain_control};
+use crate::ekf::Ekf;
+use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
+use crate::model::{Command, Pose, step};
+use crate::reference::{Reference, follower_reference, slot_point, through_points};
+use crate::riccati::LqrSolver;
+use crate::scenario::{Limits, Profile, Scenario};
+use crate::sensor::ObstacleReading;
+use nalgebra::{Matrix2x3, Vector2};
+
+/// What the leader publishes to the followers every tick (SPEC §8: leader state).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeaderMsg {
+    /// Tick k.
+    pub tick: u64,
+    /// The leader's measurement Q_k, which the followers' leader observers correct with.
+    pub z: Pose,
+    /// The leader's own estimate ŝ_l,k|k.
+    pub estimate: Pose,
+    /// u_l,k, the command applied from k to k+1.
+    pub u: Command,
+    /// u_l,k+1, the planned next input.
+    pub u_next: Command,
+    /// Each follower's slot as commanded (filtered l, φ, and targets).
+    pub slots: Vec<SlotState>,
+    /// The IOAA decision in force.
+    pub mode: IoaaMode,
+}
+
+/// What the leader computed at a tick, beyond its message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeaderOutput {
+    /// The message to the followers.
+    pub msg: LeaderMsg,
+    /// The reference point the leader tracks (x_d, y_d of the leader's CSV rows).
+    pub reference: Vector2<f64>,
+    /// IOAA events of this tick.
+    pub events: Vec<IoaaEvent>,
+    /// The corrective control applied at this tick, if any (eqs. (21)-(23)).
+    pub correction: Option<Correction>,
+    /// Whether the Riccati solve failed and the last good gain was used.
+    pub gain_fallback: bool,
+}
+
+/// Saturates a command to the scenario's limits.
+#[inline]
+pub fn saturate(u: Command, limits: &Limits) -> Command {
+    Command::new(u.x.clamp(-limits.v_max, limits.v_max), u.y.clamp(-limits.omega_max, limits.omega_max))
+}
+
+/// Gain control with a fallback to the last good gain when the Riccati solve fails.
+fn track(solver: &mut LqrSolver, last_k: &mut Option<Matrix2x3<f64>>, est: &Pose, r: &Reference, t: f64) -> (Command, bool) {
+    match gain_control(solver, est, r, t) {
+        Ok((u, k)) => {
+            *last_k = Some(k);
+            (u, false)
+        }
+        Err(_) => {
+            let k = last_k.unwrap_or_else(Matrix2x3::zeros);
+            (r.input - k * crate::model::pose_error(est, &r.pose), true)
+        }
+    }
+}
+
+/// The leader: gain control on its reference, corrective control at a constraint switch, IOAA.
+#[derive(Debug, Clone)]
+pub struct LeaderController {
+    period: f64,
+    profile: Profile,
+    switch: Option<(u64, crate::scenario::Switch)>,
+    weights: crate::control::CorrectiveWeights,
+    limits: Limits,
+    ekf: Ekf,
+    lqr: LqrSolver,
+    last_k: Option<Matrix2x3<f64>>,
+    base: Pose,
+    last_u: Option<Command>,
+    ioaa: Ioaa,
+    times: TimeBase,
+}
+
+/// Tick → time, as [`Scenario::time`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TimeBase {
+    period: f64,
+    rate: Option<f64>,
+}
+
+impl TimeBase {
+    fn new(period: f64) -> Self {
+        let r = 1.0 / period;
+        Self { period, rate: ((r - r.round()).abs() < 1e-9).then(|| r.round()) }
+    }
+    fn at(&self, k: u64) -> f64 {
+        match self.rate {
+            Some(r) => k as f64 / r,
+            None => k as f64 * self.period,
+        }
+    }
+}
+
+impl LeaderController {
+    /// The leader of `scenario`.
+    pub fn new(scenario: &Scenario) -> Self {
+        let (h, n) = scenario.lqr_weights();
+        let nominal = scenario.followers.iter().map(|f| crate::reference::Slot { l: f.l, phi: f.phi }).collect();
+        Self {
+            period: scenario.period,
+            profile: scenario.leader.profile,
+            switch: scenario.leader.switch.map(|s| ((s.at / scenario.period).round() as u64, s)),
+            weights: scenario.corrective_weights(),
+            limits: scenario.limits,
+            ekf: Ekf::new(scenario.leader_estimate(), scenario.observer_noise()),
+            lqr: LqrSolver::new(h, n),
+            last_k: None,
+            base: scenario.leader_initial(),
+            last_u: None,
+            ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
+            times: TimeBase::new(scenario.period),
+        }
+    }
+
+    /// The profile in force at tick k (the new one from the switch tick on).
+    fn profile_at(&self, k: u64) -> &Profile {
+        match &self.switch {
+            Some((ks, s)) if k >= *ks => &s.profile,
+            _ => &self.profile,
+        }
+    }
+
+    /// The IOAA state.
+    pub fn ioaa(&self) -> &Ioaa {
+        &self.ioaa
+    }
+
+    /// One tick: measurement Q_k of the leader and its obstacle scan in, message out.
+    pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading]) -> LeaderOutput {
+        let t = self.period;
+        if let Some(u) = self.last_u {
+            self.ekf.predict(&u, t);
+            self.ekf.update(z);
+        }
+        let est = self.ekf.s;
+        // The plan as the leader knows it now: the profile in force at k, from here on.
+        let plan = *self.profile_at(k);
+        let times = self.times;
+        let mut base = [self.base; 4];
+        for j in 1..4 {
+            base[j] = step(&base[j - 1], &plan.at(times.at(k + j as u64 - 1)), t);
+        }
+        let base0 = self.base;
+        let horizon = (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(k)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
+        let events = self
+            .ioaa
+            .step(k, &est, scan, &mut || {
+                let mut path = Vec::with_capacity(horizon as usize + 1);
+                let mut p = base0;
+                path.push(p);
+                for j in 0..horizon {
+                    p = step(&p, &plan.at(times.at(k + j)), t);
+                    path.push(p);
+                }
+                path
+            })
+            .to_vec();
+        let offsets: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
+        let (reference, next_input) = if offsets.iter().all(|d| *d == 0.0) {
+            (Reference { pose: base[0], input: plan.at(times.at(k)) }, plan.at(times.at(k + 1)))
+        } else {
+            let p: [Vector2<f64>; 4] = std::array::from_fn(|j| {
+                let (s, c) = base[j].z.sin_cos();
+                base[j].xy() + offsets[j] * Vector2::new(-s, c)
+            });
+            (through_points(p[0], p[1], p[2], t), through_points(p[1], p[2], p[3], t).input)
+        };
+        // At the switch tick the gain control still tracks the old plan's input (the change is
+        // sudden); corrective control (eqs. (17)-(24)) enforces the new constraint.
+        let mut r = reference;
+        let mut correction = None;
+        let switching = matches!(&self.switch, Some((ks, _)) if *ks == k);
+        if switching && offsets.iter().all(|d| *d == 0.0) {
+            r.input = self.profile.at(times.at(k));
+        }
+        let (mut u, gain_fallback) = track(&mut self.lqr, &mut self.last_k, &est, &r, t);
+        if let (true, Some((_, sw))) = (switching, &self.switch) {
+            if let Ok(c) = sw.constraint.correct(&est, &u, &sw.profile.at(times.at(k)), &self.weights, t) {
+                u += c.du;
+                correction = Some(c);
+            }
+        }
+        let u = saturate(u, &self.limits);
+        self.base = base[1];
+        self.last_u = Some(u);
+        LeaderOutput {
+            msg: LeaderMsg {
+                tick: k,
+                z: *z,
+                estimate: est,
+                u,
+                u_next: next_input,
+                slots: self.ioaa.slots().to_vec(),
+                mode: self.ioaa.mode(),
+            },
+            reference: reference.pose.xy(),
+            events,
+            correction,
+            gain_fallback,
+        }
+    }
+}
+
+/// What a follower computed at a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerOutput {
+    /// u_fi,k.
+    pub u: Command,
+    /// Its own estimate ŝ_fi,k|k.
+    pub estimate: Pose,
+    /// Its estimate of the leader ŝ_l,k|k.
+    pub leader_estimate: Pose,
+    /// The slot point p_d,k it tracks.
+    pub desired: Vector2<f64>,
+    /// Its slot at k.
+    pub slot: crate::reference::Slot,
+    /// Whether the Riccati solve failed and the last good gain was used.
+    pub gain_fallback: bool,
+}
+
+/// A follower: observers of itself and of the leader (eqs. (3)-(7)), the feasible reference
+/// to its slot (SPEC §1), LQR gain control (eqs. (11)-(16)).
+#[derive(Debug, Clone)]
+pub struct FollowerController {
+    index: usize,
+    period: f64,
+    filter_omega: f64,
+    limits: Limits,
+    own: Ekf,
+    leader: Ekf,
+    lqr: LqrSolver,
+    last_k: Option<Matrix2x3<f64>>,
+    last_u: Option<Command>,
+    last_leader_u: Option<Command>,
+}
+
+impl FollowerController {
+    /// Follower `index` (0-based: f1 is 0) of `scenario`.
+    pub fn new(scenario: &Scenario, index: usize) -> Self {
+        let f = &scenario.followers[index];
+        let (h, n) = scenario.lqr_weights();
+        let noise = scenario.observer_noise();
+        Self {
+            index,
+            period: scenario.period,
+            filter_omega: scenario.ioaa.filter_omega,
+            limits: scenario.limits,
+            own: Ekf::new(Pose::from(f.estimate.unwrap_or(f.initial)), noise),
+            leader: Ekf::new(scenario.leader_estimate(), noise),
+            lqr: LqrSolver::new(h, n),
+            last_k: None,
+            last_u: None,
+            last_leader_u: None,
+        }
+    }
+
+    /// The follower's index (f1 is 0).
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// One tick: its own measurement and the leader's message in, command out.
+    pub fn step(&mut self, z: &Pose, leader: &LeaderMsg) -> FollowerOutput {
+        let t = self.period;
+        if let Some(u) = self.last_u {
+            self.own.predict(&u, t);
+            self.own.update(z);
+        }
+        if let Some(u) = self.last_leader_u {
+            self.leader.predict(&u, t);
+            self.leader.update(&leader.z);
+        }
+        let s0 = leader.slots[self.index];
+        let s1 = s0.advanced(self.filter_omega, t);
+        let s2 = s1.advanced(self.filter_omega, t);
+        let l0 = self.leader.s;
+        let reference = if s0 == s1 && s1 == s2 {
+            follower_reference(&l0, &leader.u, &leader.u_next, &s0.slot(), t)
+        } else {
+            let l1 = step(&l0, &leader.u, t);
+            let l2 = step(&l1, &leader.u_next, t);
+            through_points(slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot()), t)
+        };
+        let (u, gain_fallback) = track(&mut self.lqr, &mut self.last_k, &self.own.s, &reference, t);
+        let u = saturate(u, &self.limits);
+        self.last_u = Some(u);
+        self.last_leader_u = Some(leader.u);
+        FollowerOutput {
+            u,
+            estimate: self.own.s,
+            leader_estimate: self.leader.s,
+            desired: reference.pose.xy(),
+            slot: s0.slot(),
+            gain_fallback,
+        }
+    }
+}

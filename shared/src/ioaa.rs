@@ -1,0 +1,647 @@
+//! IOAA, the improved obstacle avoidance algorithm (Section III, Table 1, Steps 1-8, Remark 2),
+//! as a pure state machine run by the leader once per tick, read as SPEC §5 says.
+//!
+//! - Step 1: obstacle-relative states come from the sensor ([`crate::sensor`]).
+//! - y_ob^l is latched on first detection (within d_l): the signed lateral offset of the obstacle
+//!   at the leader's closest approach along its own planned path, until the obstacle is behind
+//!   the rearmost follower by d_r + d_s (or out of range).
+//! - Step 2: Table 1 (with "−d_1" read as −d_l) classifies it by the nominal shape.
+//! - Step 3 (part one): the leader's reference is shifted sideways by a smooth detour that puts
+//!   the obstacle at d_r + d_s + margin; the obstacle's offset from the shifted path then puts it
+//!   in part two or three, so Steps 6/7 move the follower on that side clear as well.
+//! - Steps 4-5: with obstacles in part two and part three, l_d = l_ob − (4d_r + 3d_s); l_d < 0
+//!   gives the single column (φ_i = π, l_i cumulative: l2 = l1 + l2).
+//! - Step 6: φ1 ≥ π − asin((y1 − d_r − d_s − margin)/l1); Step 7 with SPEC's corrected sign:
+//!   φ2 ≤ π − asin((y2 + d_r + d_s + margin)/l2). Both sides and l_d ≥ 0: both.
+//! - Remark 2: if the target slots bring two followers closer than d_s + margin, the farther one
+//!   moves back (its l grows, its lateral offset kept).
+//! - Step 8: otherwise the nominal shape.
+//!
+//! `margin` (default 0.1 m, the clearance SPEC gives the Step 3 detour) also pads Steps 6, 7 and
+//! Remark 2: with the bounds as printed, the set-point filter approaches them from the unsafe
+//! side, so a follower would pass at slightly less than d_r + d_s. `margin = 0` is the literal
+//! reading. Shape changes go through critically damped set-point filters ([`SlotState`]); the
+//! nominal shape is restored once every obstacle is passed.
+
+use crate::angle::wrap;
+use crate::filter::SetPointFilter;
+use crate::model::Pose;
+use crate::reference::Slot;
+use crate::sensor::{ObstacleReading, relative_state, world_position};
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+use std::fmt;
+
+/// IOAA parameters (SPEC §5 defaults: d_s = 0.6, d_r = 0.2, d_l = 4.0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IoaaConfig {
+    /// d_s, the safe threshold between robot and obstacle or between robots (m).
+    pub d_s: f64,
+    /// d_r, the robot radius (m).
+    pub d_r: f64,
+    /// d_l, the sensor's range (m).
+    pub d_l: f64,
+    /// Extra clearance on every bound (m).
+    pub margin: f64,
+    /// ω_n of the shape set-point filter (rad/s).
+    pub filter_omega: f64,
+    /// Duration of the Step 3 detour's sideways ramp (s).
+    pub detour_time: f64,
+    /// T_c (s).
+    pub period: f64,
+}
+
+/// The five parts of the detection range (Table 1, Fig. 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Part {
+    /// [−(d_r + d_s), d_r + d_s]: in the leader's way.
+    One,
+    /// [d_r + d_s, l1 sin φ1 + d_r + d_s]: in the left follower's way.
+    Two,
+    /// [l2 sin φ2 − (d_r + d_s), −(d_r + d_s)]: in the right follower's way.
+    Three,
+    /// Beyond the left follower.
+    Four,
+    /// Beyond the right follower.
+    Five,
+}
+
+/// What IOAA is doing, as flags (published to the followers as one byte).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct IoaaMode(pub u8);
+
+impl IoaaMode {
+    /// Step 3: the leader detours.
+    pub const DETOUR: u8 = 1;
+    /// Step 6: φ of the left followers raised.
+    pub const RAISE_LEFT: u8 = 2;
+    /// Step 7: φ of the right followers lowered.
+    pub const LOWER_RIGHT: u8 = 4;
+    /// Step 5: single column.
+    pub const SINGLE_COLUMN: u8 = 8;
+    /// Remark 2: a follower's l increased to keep d_s between followers.
+    pub const REMARK2: u8 = 16;
+
+    /// Whether flag `f` is set.
+    pub fn has(self, f: u8) -> bool {
+        self.0 & f != 0
+    }
+}
+
+impl fmt::Display for IoaaMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0 == 0 {
+            return f.write_str("nominal");
+        }
+        let names = [
+            (Self::DETOUR, "detour"),
+            (Self::SINGLE_COLUMN, "single_column"),
+            (Self::RAISE_LEFT, "raise_phi1"),
+            (Self::LOWER_RIGHT, "lower_phi2"),
+            (Self::REMARK2, "remark2_increase_l2"),
+        ];
+        let mut first = true;
+        for (bit, name) in names {
+            if self.has(bit) {
+                if !first {
+                    f.write_str("+")?;
+                }
+                f.write_str(name)?;
+                first = false;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Serialize for IoaaMode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// What happened to an obstacle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EventKind {
+    /// First detected within d_l; y_ob^l latched.
+    Detected,
+    /// Behind the rearmost follower by d_r + d_s, or out of range.
+    Passed,
+}
+
+/// One IOAA event, for the summary and the flight log.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct IoaaEvent {
+    /// Tick of the event.
+    pub tick: u64,
+    /// Obstacle index in the scenario.
+    pub obstacle: u16,
+    /// Detected or passed.
+    pub kind: EventKind,
+    /// The latched part (Table 1).
+    pub part: Part,
+    /// The latched y_ob^l (m).
+    pub y: f64,
+    /// l_d of Step 4 when both sides were occupied.
+    pub l_d: Option<f64>,
+    /// The decision in force after the event.
+    pub decision: IoaaMode,
+}
+
+/// One follower's slot as the leader commands it: filtered l and φ, and their targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotState {
+    /// Filtered l.
+    pub l: SetPointFilter,
+    /// Filtered φ.
+    pub phi: SetPointFilter,
+    /// Where the filters are heading.
+    pub target: Slot,
+}
+
+impl SlotState {
+    /// At rest on `slot`.
+    pub fn at(slot: Slot) -> Self {
+        Self { l: SetPointFilter::new(slot.l), phi: SetPointFilter::new(slot.phi), target: slot }
+    }
+
+    /// The current slot.
+    pub fn slot(&self) -> Slot {
+        Slot { l: self.l.value, phi: self.phi.value }
+    }
+
+    /// The state one tick later with the same target (what the followers use for p_d,k+1 and
+    /// p_d,k+2, so the reference stays feasible while the shape moves).
+    pub fn advanced(&self, omega_n: f64, t: f64) -> Self {
+        let mut s = *self;
+        s.l.step(self.target.l, omega_n, t);
+        s.phi.step(self.target.phi, omega_n, t);
+        s
+    }
+}
+
+/// The lateral ramp of the Step 3 detour.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ramp {
+    from: f64,
+    to: f64,
+    start: u64,
+    len: u64,
+}
+
+impl Ramp {
+    fn offset(&self, tick: u64) -> f64 {
+        if tick <= self.start || self.len == 0 {
+            return if tick <= self.start { self.from } else { self.to };
+        }
+        let x = (tick - self.start) as f64 / self.len as f64;
+        if x >= 1.0 {
+            return self.to;
+        }
+        // Quintic smoothstep: C² so the leader's ω stays continuous.
+        let s = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+        self.from + (self.to - self.from) * s
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Track {
+    Unseen,
+    Active { y: f64, part: Part, world: Vector2<f64> },
+    Passed,
+}
+
+/// The IOAA state machine.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ioaa {
+    cfg: IoaaConfig,
+    nominal: Vec<Slot>,
+    slots: Vec<SlotState>,
+    tracks: Vec<Track>,
+    mode: IoaaMode,
+    detour: Ramp,
+    detour_cause: Option<u16>,
+    events: Vec<IoaaEvent>,
+    last_l_d: Option<f64>,
+}
+
+impl Ioaa {
+    /// IOAA for the followers' nominal slots.
+    pub fn new(cfg: IoaaConfig, nominal: Vec<Slot>) -> Self {
+        let slots = nominal.iter().copied().map(SlotState::at).collect();
+        Self {
+            cfg,
+            nominal,
+            slots,
+            tracks: Vec::new(),
+            mode: IoaaMode::default(),
+            detour: Ramp { from: 0.0, to: 0.0, start: 0, len: 0 },
+            detour_cause: None,
+            events: Vec::new(),
+            last_l_d: None,
+        }
+    }
+
+    /// The parameters.
+    pub fn config(&self) -> &IoaaConfig {
+        &self.cfg
+    }
+
+    /// The followers' slots as commanded now (after the last [`Ioaa::step`]).
+    pub fn slots(&self) -> &[SlotState] {
+        &self.slots
+    }
+
+    /// The decision in force.
+    pub fn mode(&self) -> IoaaMode {
+        self.mode
+    }
+
+    /// The leader's sideways detour offset (m, left positive) at `tick`, as planned now.
+    pub fn detour_offset(&self, tick: u64) -> f64 {
+        self.detour.offset(tick)
+    }
+
+    /// Table 1: the part of a lateral offset y for the nominal shape.
+    pub fn classify(&self, y: f64) -> Part {
+        let d = self.cfg.d_r + self.cfg.d_s;
+        let (left, right) = extents(&self.nominal);
+        if y.abs() <= d {
+            Part::One
+        } else if y > 0.0 {
+            if y <= left + d { Part::Two } else { Part::Four }
+        } else if y >= right - d {
+            Part::Three
+        } else {
+            Part::Five
+        }
+    }
+
+    /// One tick of IOAA. `leader` is the leader's pose estimate, `scan` the sensor's readings
+    /// from the leader, `plan` yields the leader's planned (undetoured) path from this tick on,
+    /// called only when a new obstacle must be latched. Returns this tick's events.
+    pub fn step(
+        &mut self,
+        tick: u64,
+        leader: &Pose,
+        scan: &[ObstacleReading],
+        plan: &mut dyn FnMut() -> Vec<Pose>,
+    ) -> &[IoaaEvent] {
+        self.events.clear();
+        let d = self.cfg.d_r + self.cfg.d_s;
+        let rear = self
+            .slots
+            .iter()
+            .map(|s| s.slot().l * s.slot().phi.cos())
+            .fold(0.0f64, f64::min);
+        let mut path: Option<Vec<Pose>> = None;
+        let mut seen = vec![false; self.tracks.len()];
+        let mut pending: Vec<(u16, EventKind)> = Vec::new();
+        for r in scan {
+            let id = usize::from(r.id);
+            if id >= self.tracks.len() {
+                self.tracks.resize(id + 1, Track::Unseen);
+                seen.resize(id + 1, false);
+            }
+            seen[id] = true;
+            match self.tracks[id] {
+                Track::Unseen => {
+                    let world = world_position(leader, &r.rel);
+                    let p = path.get_or_insert_with(&mut *plan);
+                    let y = closest_approach_offset(p, &world).unwrap_or(r.rel.y);
+                    let part = self.classify(y);
+                    self.tracks[id] = Track::Active { y, part, world };
+                    pending.push((r.id, EventKind::Detected));
+                }
+                Track::Active { .. } => {
+                    if r.rel.x < rear - d {
+                        pending.push((r.id, EventKind::Passed));
+                    }
+                }
+                Track::Passed => {}
+            }
+        }
+        for (id, s) in seen.iter().enumerate() {
+            if !s {
+                match self.tracks[id] {
+                    Track::Active { .. } => pending.push((id as u16, EventKind::Passed)),
+                    Track::Passed => self.tracks[id] = Track::Unseen,
+                    Track::Unseen => {}
+                }
+            }
+        }
+        // Passing is recorded with the latched values, then the track is closed.
+        let mut latched = Vec::with_capacity(pending.len());
+        for &(id, kind) in &pending {
+            if let Track::Active { y, part, .. } = self.tracks[usize::from(id)] {
+                latched.push((id, kind, part, y));
+                if kind == EventKind::Passed {
+                    self.tracks[usize::from(id)] = Track::Passed;
+                }
+            }
+        }
+        self.update_detour(tick);
+        let (targets, mode, l_d) = self.decide();
+        self.mode = mode;
+        self.last_l_d = l_d;
+        for (s, t) in self.slots.iter_mut().zip(&targets) {
+            s.target = *t;
+        }
+        let (w, t) = (self.cfg.filter_omega, self.cfg.period);
+        for s in &mut self.slots {
+            *s = s.advanced(w, t);
+        }
+        for (id, kind, part, y) in latched {
+            self.events.push(IoaaEvent { tick, obstacle: id, kind, part, y, l_d, decision: mode });
+        }
+        &self.events
+    }
+
+    fn update_detour(&mut self, tick: u64) {
+        let len = (self.cfg.detour_time / self.cfg.period).round().max(1.0) as u64;
+        if let Some(c) = self.detour_cause {
+            if !matches!(self.tracks.get(usize::from(c)), Some(Track::Active { .. })) {
+                let from = self.detour.offset(tick);
+                self.detour = Ramp { from, to: 0.0, start: tick, len };
+                self.detour_cause = None;
+            }
+        }
+        if self.detour_cause.is_none() {
+            let d = self.cfg.d_r + self.cfg.d_s + self.cfg.margin;
+            let cause = self.tracks.iter().enumerate().find_map(|(i, t)| match t {
+                Track::Active { y, part: Part::One, .. } => Some((i, *y)),
+                _ => None,
+            });
+            if let Some((i, y)) = cause {
+                let to = if y >= 0.0 { y - d } else { y + d };
+                let from = self.detour.offset(tick);
+                self.detour = Ramp { from, to, start: tick, len };
+                self.detour_cause = Some(i as u16);
+            }
+        }
+    }
+
+    /// Steps 4-8 and Remark 2 on the active obstacles: the target slots and the decision.
+    fn decide(&self) -> (Vec<Slot>, IoaaMode, Option<f64>) {
+        let cfg = &self.cfg;
+        let d = cfg.d_r + cfg.d_s;
+        let m = cfg.margin;
+        let mut mode = 0u8;
+        let shift = if self.detour_cause.is_some() {
+            mode |= IoaaMode::DETOUR;
+            self.detour.to
+        } else {
+            0.0
+        };
+        let mut left: Vec<(f64, Vector2<f64>)> = Vec::new();
+        let mut right: Vec<(f64, Vector2<f64>)> = Vec::new();
+        for t in &self.tracks {
+            if let Track::Active { y, world, .. } = t {
+                let y_eff = y - shift;
+                match self.classify(y_eff) {
+                    Part::Two => left.push((y_eff, *world)),
+                    Part::Three => right.push((y_eff, *world)),
+                    _ => {}
+                }
+            }
+        }
+        let mut targets = self.nominal.clone();
+        let mut l_d = None;
+        if !left.is_empty() && !right.is_empty() {
+            // Step 4: the closest pair across the two sides.
+            let l_ob = left
+                .iter()
+                .flat_map(|(_, a)| right.iter().map(move |(_, b)| (a - b).norm()))
+                .fold(f64::INFINITY, f64::min);
+            let ld = l_ob - (4.0 * cfg.d_r + 3.0 * cfg.d_s);
+            l_d = Some(ld);
+            if ld < 0.0 {
+                // Step 5: single column, in order of nominal distance.
+                let mut order: Vec<usize> = (0..targets.len()).collect();
+                order.sort_by(|&a, &b| self.nominal[a].l.total_cmp(&self.nominal[b].l).then(a.cmp(&b)));
+                let mut acc = 0.0;
+                for i in order {
+                    acc += self.nominal[i].l;
+                    targets[i] = Slot { l: acc, phi: PI };
+                }
+                return (targets, IoaaMode(mode | IoaaMode::SINGLE_COLUMN), l_d);
+            }
+        }
+        if let Some(y1) = left.iter().map(|(y, _)| *y).reduce(f64::min) {
+            // Step 6: every left follower whose lateral offset is within y1 − d − margin.
+            let c = y1 - d - m;
+            for (t, n) in targets.iter_mut().zip(&self.nominal) {
+                let lat = n.l * n.phi.sin();
+                if n.phi.sin() > 1e-9 && lat > c {
+                    let a = (c / n.l).clamp(-1.0, 1.0).asin();
+                    t.phi = if n.phi.cos() < 0.0 { (PI - a).max(n.phi) } else { a.min(n.phi) };
+                    mode |= IoaaMode::RAISE_LEFT;
+                }
+            }
+        }
+        if let Some(y2) = right.iter().map(|(y, _)| *y).reduce(f64::max) {
+            // Step 7 (sign as corrected in SPEC §5).
+            let c = y2 + d + m;
+            for (t, n) in targets.iter_mut().zip(&self.nominal) {
+                let lat = n.l * n.phi.sin();
+                if n.phi.sin() < -1e-9 && lat < c {
+                    let a = (c / n.l).clamp(-1.0, 1.0).asin();
+                    t.phi = if n.phi.cos() < 0.0 { (PI - a).min(n.phi) } else { (TAU + a).max(n.phi) };
+                    mode |= IoaaMode::LOWER_RIGHT;
+                }
+            }
+        }
+        if mode & (IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT) != 0 && remark2(&mut targets, &self.nominal, cfg.d_s + m) {
+            mode |= IoaaMode::REMARK2;
+        }
+        (targets, IoaaMode(mode), l_d)
+    }
+}
+
+/// Lateral extents of the nominal shape: max l sin φ on the left, min on the right.
+fn extents(nominal: &[Slot]) -> (f64, f64) {
+    let mut left = 0.0f64;
+    let mut right = 0.0f64;
+    for s in nominal {
+        let lat = s.l * s.phi.sin();
+        left = left.max(lat);
+        right = right.min(lat);
+    }
+    (left, right)
+}
+
+/// Remark 2: moves followers back (keeping their lateral offsets) until every pair of slots is
+/// at least `min_gap` apart. Returns whether anything moved.
+fn remark2(targets: &mut [Slot], nominal: &[Slot], min_gap: f64) -> bool {
+    let mut order: Vec<usize> = (0..targets.len()).collect();
+    order.sort_by(|&a, &b| targets[a].l.total_cmp(&targets[b].l).then(a.cmp(&b)));
+    let mut moved = false;
+    for (pos, &i) in order.iter().enumerate() {
+        for &j in &order[..pos] {
+            let (xi, ci) = (targets[i].l * targets[i].phi.cos(), targets[i].l * targets[i].phi.sin());
+            let (xj, cj) = (targets[j].l * targets[j].phi.cos(), targets[j].l * targets[j].phi.sin());
+            let dc = ci - cj;
+            if (xi - xj).hypot(dc) >= min_gap || dc.abs() >= min_gap {
+                continue;
+            }
+            let x_new = xj - (min_gap * min_gap - dc * dc).sqrt();
+            if x_new < xi {
+                let phi = ci.atan2(x_new);
+                targets[i] = Slot { l: x_new.hypot(ci), phi: nominal[i].phi + wrap(phi - nominal[i].phi) };
+                moved = true;
+            }
+        }
+    }
+    moved
+}
+
+/// The signed lateral offset of `o` at the first closest approach along `path`.
+fn closest_approach_offset(path: &[Pose], o: &Vector2<f64>) -> Option<f64> {
+    let mut best = path.first()?;
+    let mut best_d = (o - best.xy()).norm();
+    for p in &path[1..] {
+        let d = (o - p.xy()).norm();
+        if d > best_d {
+            break;
+        }
+        best = p;
+        best_d = d;
+    }
+    Some(relative_state(best, o).y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Command, step};
+    use crate::reference::slot_point;
+    use std::f64::consts::FRAC_PI_2;
+
+    fn cfg() -> IoaaConfig {
+        IoaaConfig { d_s: 0.6, d_r: 0.2, d_l: 4.0, margin: 0.1, filter_omega: 2.5, detour_time: 2.0, period: 0.01 }
+    }
+
+    fn nominal() -> Vec<Slot> {
+        vec![Slot { l: 1.5, phi: 2.0 * PI / 3.0 }, Slot { l: 1.7, phi: 4.0 * PI / 3.0 }]
+    }
+
+    fn straight_plan(from: Pose) -> Vec<Pose> {
+        let mut v = vec![from];
+        for _ in 0..1000 {
+            let n = step(v.last().unwrap_or(&from), &Command::new(0.98, 0.0), 0.01);
+            v.push(n);
+        }
+        v
+    }
+
+    /// Runs IOAA along the straight branch path and returns (events, max target φ1, min φ2, modes).
+    fn run(obstacles: &[Vector2<f64>]) -> (Vec<IoaaEvent>, Vec<IoaaMode>, Ioaa) {
+        let mut ioaa = Ioaa::new(cfg(), nominal());
+        let mut leader = Pose::new(2.0, 2.0, FRAC_PI_2);
+        let mut events = Vec::new();
+        let mut modes = Vec::new();
+        let mut scan = Vec::new();
+        for k in 0..3000u64 {
+            crate::sensor::scan(&leader, obstacles, 4.0, &mut scan);
+            let l = leader;
+            events.extend_from_slice(ioaa.step(k, &l, &scan, &mut || straight_plan(l)));
+            modes.push(ioaa.mode());
+            leader = step(&leader, &Command::new(0.98, 0.0), 0.01);
+        }
+        (events, modes, ioaa)
+    }
+
+    #[test]
+    fn table1_parts_for_the_nominal_triangle() {
+        let ioaa = Ioaa::new(cfg(), nominal());
+        assert_eq!(ioaa.classify(0.0), Part::One);
+        assert_eq!(ioaa.classify(0.8), Part::One);
+        assert_eq!(ioaa.classify(1.0), Part::Two);
+        assert_eq!(ioaa.classify(2.0), Part::Two);
+        assert_eq!(ioaa.classify(2.2), Part::Four);
+        assert_eq!(ioaa.classify(-1.2), Part::Three);
+        assert_eq!(ioaa.classify(-2.3), Part::Five);
+    }
+
+    #[test]
+    fn step6_raises_phi1_to_the_bound() {
+        // B1: obstacle (1.0, 14) → part two; Step 6 bound φ1 ≥ π − asin((1.0 − 0.8 − 0.1)/1.5).
+        let (events, modes, _) = run(&[Vector2::new(1.0, 14.0)]);
+        assert_eq!(events[0].part, Part::Two);
+        assert_eq!(events[0].decision, IoaaMode(IoaaMode::RAISE_LEFT));
+        assert!((events[0].y - 1.0).abs() < 1e-9);
+        assert!(modes.iter().any(|m| m.has(IoaaMode::RAISE_LEFT)));
+        assert_eq!(*modes.last().unwrap_or(&IoaaMode(99)), IoaaMode(0), "restored after passing");
+        assert_eq!(events.len(), 2);
+        assert_eq!(events[1].kind, EventKind::Passed);
+    }
+
+    #[test]
+    fn steps_target_values() {
+        let mut ioaa = Ioaa::new(cfg(), nominal());
+        let leader = Pose::new(2.0, 10.5, FRAC_PI_2);
+        let mut scan = Vec::new();
+        crate::sensor::scan(&leader, &[Vector2::new(0.6, 14.0), Vector2::new(3.4, 14.0)], 4.0, &mut scan);
+        ioaa.step(0, &leader, &scan, &mut || straight_plan(leader));
+        let t = [ioaa.slots()[0].target, ioaa.slots()[1].target];
+        // B3: y1 = 1.4, y2 = −1.4; l_d = 2.8 − 2.6 ≥ 0: Step 6 and Step 7.
+        assert!((t[0].phi - (PI - ((1.4 - 0.9) / 1.5f64).asin())).abs() < 1e-9);
+        assert!((t[1].phi - (PI - ((-1.4 + 0.9) / 1.7f64).asin())).abs() < 1e-9);
+        assert!((t[0].l * t[0].phi.sin() - 0.5).abs() < 1e-9);
+        assert!((t[1].l * t[1].phi.sin() + 0.5).abs() < 1e-9);
+        assert_eq!(ioaa.mode(), IoaaMode(IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT));
+    }
+
+    #[test]
+    fn step5_single_column() {
+        // B4: y = 1.0 and −1.1, l_ob = 2.1, l_d = −0.5 < 0.
+        let (events, modes, _) = run(&[Vector2::new(1.0, 14.0), Vector2::new(3.1, 14.0)]);
+        assert!(modes.iter().any(|m| m.has(IoaaMode::SINGLE_COLUMN)));
+        // The first obstacle is seen alone (part two), the second one tick later makes both sides.
+        let d: Vec<_> = events.iter().filter(|e| e.kind == EventKind::Detected).collect();
+        assert_eq!((d[0].part, d[1].part), (Part::Two, Part::Three));
+        assert_eq!(d[0].l_d, None);
+        assert!((d[1].l_d.unwrap() + 0.5).abs() < 1e-6, "{:?}", d[1].l_d);
+        assert!(d[1].decision.has(IoaaMode::SINGLE_COLUMN));
+    }
+
+    #[test]
+    fn step3_detour_then_step7() {
+        // B5: obstacle (2.3, 14): y = −0.3 → part one; detour left by 0.6 m, then the obstacle
+        // is part three of the shifted path and Step 7 moves follower 2.
+        let (events, modes, _) = run(&[Vector2::new(2.3, 14.0)]);
+        assert_eq!(events[0].part, Part::One);
+        assert!(events[0].decision.has(IoaaMode::DETOUR));
+        assert!(events[0].decision.has(IoaaMode::LOWER_RIGHT));
+        assert!(modes.last().map(|m| m.0) == Some(0));
+    }
+
+    #[test]
+    fn remark2_increases_l2() {
+        // B6: (1.05, 14) then (2.95, 16.4): both sides with l_d ≥ 0 and the slots too close.
+        let (events, modes, _) = run(&[Vector2::new(1.05, 14.0), Vector2::new(2.95, 16.4)]);
+        assert!(modes.iter().any(|m| m.has(IoaaMode::REMARK2)));
+        assert!(events.iter().any(|e| e.decision.has(IoaaMode::REMARK2)));
+    }
+
+    #[test]
+    fn remark2_keeps_followers_apart_and_lateral_offsets() {
+        let mut t = vec![Slot { l: 1.5, phi: PI - 0.0333 }, Slot { l: 1.7, phi: PI + 0.0294 }];
+        let lat = t[1].l * t[1].phi.sin();
+        assert!(remark2(&mut t, &nominal(), 0.7));
+        let leader = Pose::new(0.0, 0.0, 0.0);
+        let gap = (slot_point(&leader, &t[0]) - slot_point(&leader, &t[1])).norm();
+        assert!((gap - 0.7).abs() < 1e-9, "gap {gap}");
+        assert!((t[1].l * t[1].phi.sin() - lat).abs() < 1e-12);
+        assert!(t[1].l > 1.7);
+    }
+
+    #[test]
+    fn mode_display() {
+        assert_eq!(IoaaMode(0).to_string(), "nominal");
+        assert_eq!(IoaaMode(IoaaMode::DETOUR | IoaaMode::LOWER_RIGHT).to_string(), "detour+lower_phi2");
+    }
+}

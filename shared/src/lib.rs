@@ -1,0 +1,38 @@
+//! The library every formation process links: the paper's mathematics as pure functions, the
+//! scenario format, the in-process simulator, and (later) the messages and transport.
+//!
+//! The controller is the observer-based leader-following formation control with obstacle
+//! avoidance of `../shared/paper/observer-formation-control.md`, read as `SPEC.md` says.
+//!
+//! # Layout
+//! - [`angle`]: heading wrap to [-π, π).
+//! - [`model`]: the unicycle of eq. (1) and its Jacobians.
+//! - [`ekf`]: the observer of eqs. (3)-(7).
+//! - [`riccati`]: the LQR gain of eqs. (14)-(15): the paper's form, SDA, warm-started Newton.
+//! - [`reference`]: formation slots and the feasible discrete follower reference.
+//! - [`control`]: gain control (eqs. (8)-(16)) and corrective control (eqs. (17)-(24)).
+//! - [`filter`]: the shape set-point filter.
+//! - [`ioaa`]: IOAA (Table 1, Steps 1-8, Remark 2) as a state machine.
+//! - [`sensor`]: obstacle-relative states, range-limited.
+//! - [`controllers`]: the leader's and a follower's per-tick controllers.
+//! - [`plant`]: true states and measurements.
+//! - [`scenario`]: scenario files, validation, `--set`, the embedded scenarios.
+//! - [`sim`]: the in-process simulator.
+//! - [`record`]: `trajectory.csv` rows and `summary.json`.
+//! - [`codec`]: the one module that knows bincode.
+
+pub mod angle;
+pub mod codec;
+pub mod control;
+pub mod controllers;
+pub mod ekf;
+pub mod filter;
+pub mod ioaa;
+pub mod model;
+pub mod plant;
+pub mod record;
+pub mod reference;
+pub mod riccati;
+pub mod scenario;
+pub mod sensor;
+pub mod sim;
