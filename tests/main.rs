@@ -1,1 +1,7 @@
+//! System tests: they run the real binaries (`cargo build --workspace` first, as the README's
+//! test command does).
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Test code: a panic is the failure report.
+
+mod cli;
+mod util;

@@ -1,1 +1,84 @@
-fn main() {}
+//! Micro-benchmarks of the control core: one follower controller step (two EKF updates, the
+//! Riccati solve and the gain), the Riccati solvers alone, and one simulated tick of paper-part3.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use shared::controllers::{FollowerController, LeaderController};
+use shared::model::{Command, Pose, jacobian_input, jacobian_state};
+use shared::riccati::{solve_newton, solve_sda};
+use shared::scenario::Scenario;
+use shared::sim::Simulation;
+use std::hint::black_box;
+
+fn scenario() -> Scenario {
+    match Scenario::load("paper-part3", &[]) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+fn follower_step(c: &mut Criterion) {
+    let s = scenario();
+    // Capture 400 real leader messages and measurements to replay.
+    let mut sim = Simulation::new(&s);
+    let mut leader = LeaderController::new(&s);
+    let mut msgs = Vec::new();
+    let mut zs = Vec::new();
+    for k in 0..400 {
+        let tick = sim.step();
+        let z_l = tick.rows[0].truth;
+        let out = leader.step(k, &z_l, &[]);
+        msgs.push(out.msg);
+        zs.push(tick.rows[1].truth);
+    }
+    c.bench_function("follower controller step (2 EKF + Riccati + gain)", |b| {
+        let mut f = FollowerController::new(&s, 0);
+        let mut i = 0;
+        b.iter(|| {
+            let out = f.step(black_box(&zs[i]), black_box(&msgs[i]));
+            i = (i + 1) % msgs.len();
+            if i == 0 {
+                f = FollowerController::new(&s, 0);
+            }
+            black_box(out)
+        })
+    });
+}
+
+fn riccati(c: &mut Criterion) {
+    let (h, n) = scenario().lqr_weights();
+    let s = Pose::new(0.0, 0.0, 0.4);
+    let u = Command::new(0.98, -0.5);
+    let a = jacobian_state(&s, &u, 0.01);
+    let b = jacobian_input(&s, 0.01);
+    c.bench_function("riccati SDA cold", |bn| bn.iter(|| black_box(solve_sda(black_box(&a), black_box(&b), &h, &n))));
+    let mut th = 0.0f64;
+    let mut k = solve_sda(&a, &b, &h, &n).map(|l| l.k).unwrap_or_default();
+    c.bench_function("riccati warm Newton (heading moving 0.01 rad/tick)", |bn| {
+        bn.iter(|| {
+            th += 0.01;
+            let s = Pose::new(0.0, 0.0, th.sin());
+            let a = jacobian_state(&s, &u, 0.01);
+            let b = jacobian_input(&s, 0.01);
+            if let Some(sol) = solve_newton(&a, &b, &h, &n, k) {
+                k = sol.k;
+            }
+            black_box(k)
+        })
+    });
+}
+
+fn sim_tick(c: &mut Criterion) {
+    let s = scenario();
+    c.bench_function("simulated tick of paper-part3 (3 robots, sensor, IOAA)", |b| {
+        let mut sim = Simulation::new(&s);
+        b.iter(|| {
+            if sim.done() {
+                sim = Simulation::new(&s);
+            }
+            black_box(sim.step().k)
+        })
+    });
+}
+
+criterion_group!(benches, follower_step, riccati, sim_tick);
+criterion_main!(benches);

@@ -76,9 +76,7 @@ pub fn corrective_step(
     weights: &CorrectiveWeights,
     which: Constraint,
 ) -> Result<Correction, CorrectiveError> {
-    let psi = (b.transpose() * weights.w * b + weights.m)
-        .try_inverse()
-        .ok_or(CorrectiveError::Singular(which, 0.0))?;
+    let psi = (b.transpose() * weights.w * b + weights.m).try_inverse().ok_or(CorrectiveError::Singular(which, 0.0))?;
     let bd = DMatrix::from_column_slice(3, 2, b.as_slice());
     let psi = DMatrix::from_column_slice(2, 2, psi.as_slice());
     let db = d * &bd;
@@ -86,7 +84,7 @@ pub fn corrective_step(
     // Rank test scaled to the matrix: a rank-deficient S has det ≈ round-off × scale^rows.
     let scale = s.amax();
     let rel_det = if scale > 0.0 { s.determinant() / scale.powi(s.nrows() as i32) } else { 0.0 };
-    if !(rel_det.abs() > 1e-9) {
+    if rel_det.is_nan() || rel_det.abs() <= 1e-9 {
         return Err(CorrectiveError::Singular(which, rel_det));
     }
     let s_inv = s.try_inverse().ok_or(CorrectiveError::Singular(which, rel_det))?;
@@ -138,10 +136,7 @@ mod tests {
     use nalgebra::Vector3;
 
     fn weights() -> CorrectiveWeights {
-        CorrectiveWeights {
-            w: Matrix3::identity(),
-            m: Matrix2::from_diagonal(&nalgebra::Vector2::new(100.0, 10.0)),
-        }
+        CorrectiveWeights { w: Matrix3::identity(), m: Matrix2::from_diagonal(&nalgebra::Vector2::new(100.0, 10.0)) }
     }
 
     #[test]

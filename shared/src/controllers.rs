@@ -52,14 +52,11 @@ pub fn saturate(u: Command, limits: &Limits) -> Command {
 }
 
 /// Gain control with a fallback to the last good gain when the Riccati solve fails.
-fn track(solver: &mut LqrSolver, last_k: &mut Option<Matrix2x3<f64>>, est: &Pose, r: &Reference, t: f64) -> (Command, bool) {
+fn track(solver: &mut LqrSolver, est: &Pose, r: &Reference, t: f64) -> (Command, bool) {
     match gain_control(solver, est, r, t) {
-        Ok((u, k)) => {
-            *last_k = Some(k);
-            (u, false)
-        }
+        Ok((u, _)) => (u, false),
         Err(_) => {
-            let k = last_k.unwrap_or_else(Matrix2x3::zeros);
+            let k = solver.last().map_or_else(Matrix2x3::zeros, |l| l.k);
             (r.input - k * crate::model::pose_error(est, &r.pose), true)
         }
     }
@@ -75,7 +72,6 @@ pub struct LeaderController {
     limits: Limits,
     ekf: Ekf,
     lqr: LqrSolver,
-    last_k: Option<Matrix2x3<f64>>,
     base: Pose,
     last_u: Option<Command>,
     ioaa: Ioaa,
@@ -115,7 +111,6 @@ impl LeaderController {
             limits: scenario.limits,
             ekf: Ekf::new(scenario.leader_estimate(), scenario.observer_noise()),
             lqr: LqrSolver::new(h, n),
-            last_k: None,
             base: scenario.leader_initial(),
             last_u: None,
             ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
@@ -152,7 +147,8 @@ impl LeaderController {
             base[j] = step(&base[j - 1], &plan.at(times.at(k + j as u64 - 1)), t);
         }
         let base0 = self.base;
-        let horizon = (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(k)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
+        let horizon =
+            (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(k)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
         let events = self
             .ioaa
             .step(k, &est, scan, &mut || {
@@ -184,7 +180,7 @@ impl LeaderController {
         if switching && offsets.iter().all(|d| *d == 0.0) {
             r.input = self.profile.at(times.at(k));
         }
-        let (mut u, gain_fallback) = track(&mut self.lqr, &mut self.last_k, &est, &r, t);
+        let (mut u, gain_fallback) = track(&mut self.lqr, &est, &r, t);
         if let (true, Some((_, sw))) = (switching, &self.switch) {
             if let Ok(c) = sw.constraint.correct(&est, &u, &sw.profile.at(times.at(k)), &self.weights, t) {
                 u += c.du;
@@ -240,7 +236,6 @@ pub struct FollowerController {
     own: Ekf,
     leader: Ekf,
     lqr: LqrSolver,
-    last_k: Option<Matrix2x3<f64>>,
     last_u: Option<Command>,
     last_leader_u: Option<Command>,
 }
@@ -259,7 +254,6 @@ impl FollowerController {
             own: Ekf::new(Pose::from(f.estimate.unwrap_or(f.initial)), noise),
             leader: Ekf::new(scenario.leader_estimate(), noise),
             lqr: LqrSolver::new(h, n),
-            last_k: None,
             last_u: None,
             last_leader_u: None,
         }
@@ -292,7 +286,7 @@ impl FollowerController {
             let l2 = step(&l1, &leader.u_next, t);
             through_points(slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot()), t)
         };
-        let (u, gain_fallback) = track(&mut self.lqr, &mut self.last_k, &self.own.s, &reference, t);
+        let (u, gain_fallback) = track(&mut self.lqr, &self.own.s, &reference, t);
         let u = saturate(u, &self.limits);
         self.last_u = Some(u);
         self.last_leader_u = Some(leader.u);

@@ -292,11 +292,7 @@ impl Ioaa {
     ) -> &[IoaaEvent] {
         self.events.clear();
         let d = self.cfg.d_r + self.cfg.d_s;
-        let rear = self
-            .slots
-            .iter()
-            .map(|s| s.slot().l * s.slot().phi.cos())
-            .fold(0.0f64, f64::min);
+        let rear = self.slots.iter().map(|s| s.slot().l * s.slot().phi.cos()).fold(0.0f64, f64::min);
         let mut path: Option<Vec<Pose>> = None;
         let mut seen = vec![false; self.tracks.len()];
         let mut pending: Vec<(u16, EventKind)> = Vec::new();
@@ -454,7 +450,9 @@ impl Ioaa {
                 }
             }
         }
-        if mode & (IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT) != 0 && remark2(&mut targets, &self.nominal, cfg.d_s + m) {
+        if mode & (IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT) != 0
+            && remark2(&mut targets, &self.nominal, cfg.d_s + m)
+        {
             mode |= IoaaMode::REMARK2;
         }
         (targets, IoaaMode(mode), l_d)

@@ -9,7 +9,7 @@
 //! - [`model`]: the unicycle of eq. (1) and its Jacobians.
 //! - [`ekf`]: the observer of eqs. (3)-(7).
 //! - [`riccati`]: the LQR gain of eqs. (14)-(15): the paper's form, SDA, warm-started Newton.
-//! - [`reference`]: formation slots and the feasible discrete follower reference.
+//! - [`mod@reference`]: formation slots and the feasible discrete follower reference.
 //! - [`control`]: gain control (eqs. (8)-(16)) and corrective control (eqs. (17)-(24)).
 //! - [`filter`]: the shape set-point filter.
 //! - [`ioaa`]: IOAA (Table 1, Steps 1-8, Remark 2) as a state machine.

@@ -19,17 +19,7 @@ pub fn step(s: &Pose, u: &Command, t: f64) -> Pose {
 #[inline]
 pub fn jacobian_state(s: &Pose, u: &Command, t: f64) -> Matrix3<f64> {
     let (sin, cos) = s.z.sin_cos();
-    Matrix3::new(
-        1.0,
-        0.0,
-        -t * u.x * sin,
-        0.0,
-        1.0,
-        t * u.x * cos,
-        0.0,
-        0.0,
-        1.0,
-    )
+    Matrix3::new(1.0, 0.0, -t * u.x * sin, 0.0, 1.0, t * u.x * cos, 0.0, 0.0, 1.0)
 }
 
 /// B_k = ∂f/∂u of eq. (1) at s (eq. (10)).

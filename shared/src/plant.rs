@@ -23,10 +23,8 @@ impl Plant {
         for s in &mut states {
             s.z = wrap(s.z);
         }
-        let noise = scenario
-            .noise
-            .enabled
-            .then(|| (ChaCha8Rng::seed_from_u64(scenario.noise.seed), scenario.noise.sigma));
+        let noise =
+            scenario.noise.enabled.then(|| (ChaCha8Rng::seed_from_u64(scenario.noise.seed), scenario.noise.sigma));
         Self { period: scenario.period, states, noise }
     }
 

@@ -242,7 +242,8 @@ impl Metrics {
             for (j, q) in rows.iter().enumerate().skip(i + 1) {
                 let dist = (r.truth.xy() - q.truth.xy()).norm();
                 if self.min_pair.as_ref().is_none_or(|p| dist < p.distance) {
-                    self.min_pair = Some(PairMin { distance: dist, pair: [self.names[i].clone(), self.names[j].clone()], t });
+                    self.min_pair =
+                        Some(PairMin { distance: dist, pair: [self.names[i].clone(), self.names[j].clone()], t });
                 }
             }
         }
@@ -279,7 +280,11 @@ impl Metrics {
                     self.names[i].clone(),
                     RobotSummary {
                         settle_time: self.settled_from[i],
-                        rms_deviation_last_5s: if self.sq_n[i] > 0 { (self.sq_sum[i] / self.sq_n[i] as f64).sqrt() } else { 0.0 },
+                        rms_deviation_last_5s: if self.sq_n[i] > 0 {
+                            (self.sq_sum[i] / self.sq_n[i] as f64).sqrt()
+                        } else {
+                            0.0
+                        },
                         max_deviation: self.max_dev[i],
                         final_deviation: self.final_dev[i],
                         min_obstacle_distance: self.min_obs[i].clone(),
@@ -313,11 +318,7 @@ impl Summary {
         );
         for (name, r) in &self.robots.0 {
             let settle = r.settle_time.map_or("never".to_string(), |t| format!("{t:.2} s"));
-            let clearance = r
-                .min_obstacle_distance
-                .iter()
-                .map(|m| m.distance)
-                .fold(f64::INFINITY, f64::min);
+            let clearance = r.min_obstacle_distance.iter().map(|m| m.distance).fold(f64::INFINITY, f64::min);
             s += &format!(
                 "  {name:<7} settles {settle:>8}   rms(last 5 s) {:.4} m   final {:.4} m",
                 r.rms_deviation_last_5s, r.final_deviation
@@ -329,7 +330,10 @@ impl Summary {
             s += "\n";
         }
         if let Some(p) = &self.min_robot_distance {
-            s += &format!("  closest robots: {} and {} at {:.3} m (t = {:.2} s)\n", p.pair[0], p.pair[1], p.distance, p.t);
+            s += &format!(
+                "  closest robots: {} and {} at {:.3} m (t = {:.2} s)\n",
+                p.pair[0], p.pair[1], p.distance, p.t
+            );
         }
         for e in &self.ioaa_events {
             s += &format!(

@@ -40,10 +40,7 @@ pub fn through_points(p0: Vector2<f64>, p1: Vector2<f64>, p2: Vector2<f64>, t: f
     let d2 = p2 - p1;
     let th0 = d1.y.atan2(d1.x);
     let th1 = d2.y.atan2(d2.x);
-    Reference {
-        pose: Pose::new(p0.x, p0.y, wrap(th0)),
-        input: Command::new(d1.norm() / t, wrap(th1 - th0) / t),
-    }
+    Reference { pose: Pose::new(p0.x, p0.y, wrap(th0)), input: Command::new(d1.norm() / t, wrap(th1 - th0) / t) }
 }
 
 /// The follower reference of SPEC §1: from the (estimated) leader pose at k, its current input

@@ -82,7 +82,10 @@ impl<'de> Deserialize<'de> for Signal {
                         "frequency" => &mut s.frequency,
                         "phase" => &mut s.phase,
                         other => {
-                            return Err(de::Error::unknown_field(other, &["offset", "amplitude", "frequency", "phase"]));
+                            return Err(de::Error::unknown_field(
+                                other,
+                                &["offset", "amplitude", "frequency", "phase"],
+                            ));
                         }
                     };
                     *slot = map.next_value::<f64>()?;
@@ -474,10 +477,8 @@ impl Scenario {
         let err = |detail: String| ScenarioError { origin: origin.to_string(), detail };
         let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| err(format!("not valid TOML: {e}")))?;
         for o in overrides {
-            apply_override(&mut table, o).map_err(|detail| ScenarioError {
-                origin: format!("{origin} (--set {o})"),
-                detail,
-            })?;
+            apply_override(&mut table, o)
+                .map_err(|detail| ScenarioError { origin: format!("{origin} (--set {o})"), detail })?;
         }
         let origin = if overrides.is_empty() {
             origin.to_string()
@@ -508,9 +509,7 @@ impl Scenario {
 
     /// Robot names: `leader`, `f1`, `f2`, ….
     pub fn robot_names(&self) -> Vec<String> {
-        std::iter::once("leader".to_string())
-            .chain((1..=self.followers.len()).map(|i| format!("f{i}")))
-            .collect()
+        std::iter::once("leader".to_string()).chain((1..=self.followers.len()).map(|i| format!("f{i}"))).collect()
     }
 
     /// The obstacle positions.
@@ -530,10 +529,7 @@ impl Scenario {
 
     /// H and N of eq. (12).
     pub fn lqr_weights(&self) -> (Matrix3<f64>, Matrix2<f64>) {
-        (
-            Matrix3::from_diagonal(&Vector3::from(self.gains.h)),
-            Matrix2::from_diagonal(&Vector2::from(self.gains.n)),
-        )
+        (Matrix3::from_diagonal(&Vector3::from(self.gains.h)), Matrix2::from_diagonal(&Vector2::from(self.gains.n)))
     }
 
     /// W and M of eq. (17).
@@ -588,7 +584,11 @@ impl Scenario {
             finite(path, v)?;
             if v >= 0.0 { Ok(()) } else { Err(format!("{path} = {v}: {what} must be >= 0")) }
         }
-        fn all<const N: usize>(path: &str, v: &[f64; N], f: impl Fn(&str, f64) -> Result<(), String>) -> Result<(), String> {
+        fn all<const N: usize>(
+            path: &str,
+            v: &[f64; N],
+            f: impl Fn(&str, f64) -> Result<(), String>,
+        ) -> Result<(), String> {
             v.iter().enumerate().try_for_each(|(i, x)| f(&format!("{path}[{i}]"), *x))
         }
         if self.name.trim().is_empty() {
@@ -636,7 +636,9 @@ impl Scenario {
             signal("leader.switch.profile.omega", &sw.profile.omega)?;
             let s0 = self.leader_initial();
             let u = self.leader.profile.at(sw.at);
-            if let Err(e) = sw.constraint.correct(&s0, &u, &sw.profile.at(sw.at), &self.corrective_weights(), self.period) {
+            if let Err(e) =
+                sw.constraint.correct(&s0, &u, &sw.profile.at(sw.at), &self.corrective_weights(), self.period)
+            {
                 let name = serde_json::to_string(&sw.constraint).unwrap_or_default();
                 return Err(format!("leader.switch.constraint = {name}: {e}"));
             }
@@ -704,7 +706,8 @@ fn split_path(path: &str) -> Result<Vec<Seg>, String> {
         }
         while let Some(r) = rest.strip_prefix('[') {
             let end = r.find(']').ok_or_else(|| format!("unclosed `[` in key path `{path}`"))?;
-            let idx = r[..end].parse::<usize>().map_err(|_| format!("bad index `{}` in key path `{path}`", &r[..end]))?;
+            let idx =
+                r[..end].parse::<usize>().map_err(|_| format!("bad index `{}` in key path `{path}`", &r[..end]))?;
             out.push(Seg::Index(idx));
             rest = &r[end + 1..];
         }
@@ -741,7 +744,9 @@ fn set_in(root: &mut toml::Value, key: &str, init: &[Seg], last: &Seg, value: to
     let mut cur = root;
     for seg in init {
         cur = match (cur, seg) {
-            (toml::Value::Table(t), Seg::Key(k)) => t.entry(k.clone()).or_insert_with(|| toml::Value::Table(toml::Table::new())),
+            (toml::Value::Table(t), Seg::Key(k)) => {
+                t.entry(k.clone()).or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            }
             (toml::Value::Array(a), Seg::Index(i)) => {
                 let n = a.len();
                 a.get_mut(*i).ok_or_else(|| format!("{key}: index {i} is out of range (the list has {n} entries)"))?
@@ -755,9 +760,133 @@ fn set_in(root: &mut toml::Value, key: &str, init: &[Seg], last: &Seg, value: to
         }
         (toml::Value::Array(a), Seg::Index(i)) => {
             let n = a.len();
-            *a.get_mut(*i).ok_or_else(|| format!("{key}: index {i} is out of range (the list has {n} entries)"))? = value;
+            *a.get_mut(*i).ok_or_else(|| format!("{key}: index {i} is out of range (the list has {n} entries)"))? =
+                value;
         }
         (v, _) => return Err(format!("{key}: cannot set a field inside a {}", v.type_str())),
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> String {
+        embedded("paper-part1").unwrap_or_default().to_string()
+    }
+
+    fn err_of(text: &str, overrides: &[&str]) -> String {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        match Scenario::from_toml(text, "bad.toml", &o) {
+            Ok(_) => panic!("accepted: {overrides:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn every_embedded_scenario_loads_and_round_trips() {
+        for (name, _) in EMBEDDED {
+            let s = Scenario::load(name, &[]).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(&s.name, name);
+            assert!(!s.description.is_empty());
+            let back = Scenario::from_toml(&s.to_toml(), "round-trip", &[]).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(back, s);
+        }
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = err_of(&base().replace("[safety]", "[safety]\nmood = 1"), &[]);
+        assert!(e.starts_with("bad.toml: "), "{e}");
+        assert!(e.contains("safety") && e.contains("mood"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named_with_value() {
+        let e = err_of(&base().replace("duration = 30.0", "duration = \"long\""), &[]);
+        assert!(e.contains("duration") && e.contains("long"), "{e}");
+        let e = err_of(&base(), &["followers[1].l=\"far\""]);
+        assert!(e.contains("followers[1].l") && e.contains("far"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_rejected() {
+        let e = err_of(&base(), &["followers[0].phi=nan"]);
+        assert!(e.contains("followers[0].phi = NaN") && e.contains("finite"), "{e}");
+        let e = err_of(&base(), &["leader.initial=[2.0, inf, 0.0]"]);
+        assert!(e.contains("leader.initial[1] = inf"), "{e}");
+    }
+
+    #[test]
+    fn non_positive_distance_or_period_rejected() {
+        let e = err_of(&base(), &["followers[1].l=-1.5"]);
+        assert_eq!(e, "bad.toml with --set followers[1].l=-1.5: followers[1].l = -1.5: a distance must be > 0");
+        let e = err_of(&base(), &["period=0"]);
+        assert!(e.contains("period = 0: a period must be > 0"), "{e}");
+        let e = err_of(&base(), &["ioaa.d_s=0"]);
+        assert!(e.contains("ioaa.d_s = 0"), "{e}");
+        let e = err_of(&base(), &["duration=-3"]);
+        assert!(e.contains("duration = -3"), "{e}");
+    }
+
+    #[test]
+    fn follower_count_limits() {
+        let none = base().split("[[followers]]").next().unwrap_or_default().to_string() + "followers = []\n";
+        let e = err_of(&none, &[]);
+        assert!(e.contains("followers = []"), "{e}");
+        let mut many = base();
+        for _ in 0..63 {
+            many += "\n[[followers]]\nl = 1.5\nphi = 3.0\ninitial = [0.0, 0.0, 0.0]\n";
+        }
+        let e = err_of(&many, &[]);
+        assert!(e.contains("65 given, at most 64"), "{e}");
+    }
+
+    #[test]
+    fn too_many_obstacles() {
+        let mut t = base();
+        for i in 0..33 {
+            t += &format!("\n[[obstacles]]\nposition = [{i}.0, 50.0]\n");
+        }
+        let e = err_of(&t, &[]);
+        assert!(e.contains("obstacles: 33 given, at most 32"), "{e}");
+    }
+
+    #[test]
+    fn singular_constraint_rejected() {
+        let e = err_of(embedded("paper-part2").unwrap_or_default(), &["leader.switch.constraint=position"]);
+        assert!(e.contains("leader.switch.constraint = \"position\"") && e.contains("singular"), "{e}");
+    }
+
+    #[test]
+    fn overrides_apply_and_validate() {
+        let o = vec!["duration=5".to_string(), "safety.mode=paper".to_string(), "followers.1.l=2.0".to_string()];
+        let s = Scenario::load("paper-part3", &o).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.duration, 5.0);
+        assert_eq!(s.followers[1].l, 2.0);
+        assert_eq!(s.ticks(), 500);
+        let e = err_of(&base(), &["safety.mode=reckless"]);
+        assert!(e.contains("safety.mode") && e.contains("reckless"), "{e}");
+        let e = err_of(&base(), &["followers[5].l=1"]);
+        assert!(e.contains("index 5 is out of range"), "{e}");
+        let e = err_of(&base(), &["nonsense"]);
+        assert!(e.contains("not KEY=VALUE"), "{e}");
+        let e = err_of(&base(), &["noise.sigma=[0.1, -0.1, 0.1]"]);
+        assert!(e.contains("noise.sigma[1] = -0.1"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_names_embedded() {
+        let e = Scenario::load("/nonexistent/x.toml", &[]).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/x.toml") && e.contains("paper-part3"), "{e}");
+    }
+
+    #[test]
+    fn times_print_cleanly() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(s.time(3).to_string(), "0.03");
+        assert_eq!(s.time(1400), 14.0);
+        assert_eq!(s.ticks(), 3000);
+    }
 }

@@ -133,3 +133,159 @@ impl Simulation {
         Ok(metrics.finish(start.elapsed().as_secs_f64()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ioaa::{EventKind, IoaaMode, Part};
+    use crate::record::Summary;
+
+    fn run(name: &str, set: &[&str]) -> (Summary, Vec<u8>) {
+        let o: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+        let s = Scenario::load(name, &o).unwrap_or_else(|e| panic!("{e}"));
+        let mut csv = Vec::new();
+        let summary = Simulation::new(&s).run(&mut csv, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        (summary, csv)
+    }
+
+    fn robot<'a>(s: &'a Summary, name: &str) -> &'a crate::record::RobotSummary {
+        &s.robots.0.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("no {name}")).1
+    }
+
+    #[test]
+    fn part1_noise_free_converges() {
+        let (s, csv) = run("paper-part1", &[]);
+        assert_eq!(s.ticks, 3001);
+        let lines = csv.split(|b| *b == b'\n').filter(|l| !l.is_empty()).count();
+        assert_eq!(lines, 1 + 3 * 3001);
+        for f in ["f1", "f2"] {
+            assert!(robot(&s, f).final_deviation < 0.01, "{f}: {:?}", robot(&s, f));
+            assert!(robot(&s, f).settle_time.is_some());
+        }
+    }
+
+    #[test]
+    fn part2_recovers_after_the_switch() {
+        let (s, _) = run("paper-part2", &[]);
+        assert_eq!(s.corrective.len(), 1);
+        assert_eq!(s.corrective[0].t, 14.0);
+        assert!((s.corrective[0].du[1] - 0.545613).abs() < 1e-6);
+        for f in ["f1", "f2"] {
+            let r = robot(&s, f);
+            assert!(r.settle_time.is_some_and(|t| t > 14.0), "{f} settles after the switch: {r:?}");
+            assert!(r.final_deviation < 0.01, "{f}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn noisy_runs_are_reproducible_and_seed_dependent() {
+        let (_, a) = run("paper-part1", &["noise.enabled=true", "duration=3"]);
+        let (_, b) = run("paper-part1", &["noise.enabled=true", "duration=3"]);
+        let (_, c) = run("paper-part1", &["noise.enabled=true", "duration=3", "noise.seed=2"]);
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn csv_floats_read_back_exactly() {
+        let (_, csv) = run("paper-part3", &["duration=1"]);
+        let text = String::from_utf8(csv).unwrap_or_default();
+        for line in text.lines().skip(1) {
+            for field in line.split(',').filter(|f| !f.starts_with(['l', 'f'])) {
+                let v: f64 = field.parse().unwrap_or_else(|_| panic!("{field}"));
+                assert_eq!(v.to_string(), field);
+            }
+        }
+    }
+
+    fn branch(name: &str, part: Part, flag: u8) {
+        let (s, _) = run(name, &[]);
+        let fired =
+            s.ioaa_events.iter().any(|e| e.kind == EventKind::Detected && e.part == part && e.decision.has(flag));
+        assert!(fired, "{name}: expected part {part:?} with {}: {:#?}", IoaaMode(flag), s.ioaa_events);
+        for (robot, r) in &s.robots.0 {
+            for (j, m) in r.min_obstacle_distance.iter().enumerate() {
+                assert!(
+                    m.distance >= s.clearance_required,
+                    "{name}: {robot} came {:.4} m from obstacle {j} at t = {}",
+                    m.distance,
+                    m.t
+                );
+            }
+        }
+        for f in ["f1", "f2"] {
+            assert!(robot(&s, f).final_deviation < 0.01, "{name}: {f} back in formation");
+        }
+    }
+
+    #[test]
+    fn branch_b1_raises_phi1() {
+        branch("branch-b1", Part::Two, IoaaMode::RAISE_LEFT);
+    }
+
+    #[test]
+    fn branch_b2_lowers_phi2() {
+        branch("branch-b2", Part::Three, IoaaMode::LOWER_RIGHT);
+    }
+
+    #[test]
+    fn branch_b3_adjusts_both() {
+        branch("branch-b3", Part::Three, IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT);
+        let (s, _) = run("branch-b3", &[]);
+        assert!(
+            s.ioaa_events.iter().any(
+                |e| e.l_d.is_some_and(|l| l >= 0.0) && e.decision.0 == IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT
+            )
+        );
+    }
+
+    #[test]
+    fn branch_b4_single_column() {
+        branch("branch-b4", Part::Three, IoaaMode::SINGLE_COLUMN);
+        let (s, _) = run("branch-b4", &[]);
+        assert!(s.ioaa_events.iter().any(|e| e.l_d.is_some_and(|l| l < 0.0)));
+    }
+
+    #[test]
+    fn branch_b5_detour() {
+        branch("branch-b5", Part::One, IoaaMode::DETOUR);
+    }
+
+    #[test]
+    fn branch_b6_remark2() {
+        branch("branch-b6", Part::Three, IoaaMode::REMARK2);
+    }
+
+    #[test]
+    fn any_number_of_followers() {
+        // Eight followers in a wedge (up to 4.7 m behind) on a gentle snake: all converge. (On
+        // the paper's ω = −sin 1.1t the far slots move backwards at times, which a unicycle
+        // slot cannot follow.)
+        let mut t = crate::scenario::embedded("paper-part1")
+            .unwrap_or_default()
+            .split("[[followers]]")
+            .next()
+            .unwrap_or_default()
+            .to_string();
+        for i in 0..8 {
+            let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+            let row = (i / 2 + 1) as f64;
+            let (x, y) = (-1.2 * row, side * 1.0 * row);
+            let l = x.hypot(y);
+            let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+            t += &format!("\n[[followers]]\nl = {l}\nphi = {phi}\ninitial = [{}, {}, 1.5]\n", 2.0 - y, 2.0 + x);
+        }
+        let s = Scenario::from_toml(
+            &t,
+            "wedge",
+            &["duration=20".to_string(), "leader.profile.omega.amplitude=-0.3".to_string()],
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let mut csv = Vec::new();
+        let sum = Simulation::new(&s).run(&mut csv, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(sum.robots.0.len(), 9);
+        for (name, r) in &sum.robots.0 {
+            assert!(r.final_deviation < 0.01, "{name}: {r:?}");
+        }
+    }
+}
