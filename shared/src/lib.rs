@@ -20,6 +20,7 @@
 //! - [`sim`]: the in-process simulator.
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
 //! - [`codec`]: the one module that knows bincode.
+//! - [`flightlog`]: the flight log of multi-process runs.
 
 pub mod angle;
 pub mod codec;
@@ -36,3 +37,4 @@ pub mod riccati;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;
+pub mod flightlog;
