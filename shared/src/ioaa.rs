@@ -83,6 +83,14 @@ impl IoaaMode {
     pub const SINGLE_COLUMN: u8 = 8;
     /// Remark 2: a follower's l increased to keep d_s between followers.
     pub const REMARK2: u8 = 16;
+    /// Flag names in display order.
+    const NAMES: [(u8, &'static str); 5] = [
+        (Self::DETOUR, "detour"),
+        (Self::SINGLE_COLUMN, "single_column"),
+        (Self::RAISE_LEFT, "raise_phi1"),
+        (Self::LOWER_RIGHT, "lower_phi2"),
+        (Self::REMARK2, "remark2_increase_l2"),
+    ];
 
     /// Whether flag `f` is set.
     pub fn has(self, f: u8) -> bool {
@@ -95,15 +103,8 @@ impl fmt::Display for IoaaMode {
         if self.0 == 0 {
             return f.write_str("nominal");
         }
-        let names = [
-            (Self::DETOUR, "detour"),
-            (Self::SINGLE_COLUMN, "single_column"),
-            (Self::RAISE_LEFT, "raise_phi1"),
-            (Self::LOWER_RIGHT, "lower_phi2"),
-            (Self::REMARK2, "remark2_increase_l2"),
-        ];
         let mut first = true;
-        for (bit, name) in names {
+        for (bit, name) in Self::NAMES {
             if self.has(bit) {
                 if !first {
                     f.write_str("+")?;
@@ -149,6 +150,84 @@ pub struct IoaaEvent {
     pub l_d: Option<f64>,
     /// The decision in force after the event.
     pub decision: IoaaMode,
+}
+
+/// A name that is not one of [`Part`], [`EventKind`] or [`IoaaMode`]'s (reading a flight log).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown IOAA {what} `{value}`")]
+pub struct ParseNameError {
+    /// What was being read: `part`, `event kind` or `decision`.
+    pub what: &'static str,
+    /// The offending text.
+    pub value: String,
+}
+
+impl Part {
+    /// The name `summary.json` and the flight log use: `one` … `five`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::One => "one",
+            Self::Two => "two",
+            Self::Three => "three",
+            Self::Four => "four",
+            Self::Five => "five",
+        }
+    }
+}
+
+impl std::str::FromStr for Part {
+    type Err = ParseNameError;
+
+    /// The inverse of [`Part::as_str`].
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Self::One, Self::Two, Self::Three, Self::Four, Self::Five]
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| ParseNameError { what: "part", value: s.to_string() })
+    }
+}
+
+impl EventKind {
+    /// The name `summary.json` and the flight log use: `detected` or `passed`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Detected => "detected",
+            Self::Passed => "passed",
+        }
+    }
+}
+
+impl std::str::FromStr for EventKind {
+    type Err = ParseNameError;
+
+    /// The inverse of [`EventKind::as_str`].
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Self::Detected, Self::Passed]
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| ParseNameError { what: "event kind", value: s.to_string() })
+    }
+}
+
+impl std::str::FromStr for IoaaMode {
+    type Err = ParseNameError;
+
+    /// The inverse of the [`fmt::Display`] form: `nominal`, or flag names joined by `+` (in
+    /// any order).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "nominal" {
+            return Ok(Self(0));
+        }
+        let mut bits = 0;
+        for part in s.split('+') {
+            let (bit, _) = Self::NAMES
+                .iter()
+                .find(|(_, name)| *name == part)
+                .ok_or_else(|| ParseNameError { what: "decision", value: s.to_string() })?;
+            bits |= bit;
+        }
+        Ok(Self(bits))
+    }
 }
 
 /// One follower's slot as the leader commands it: filtered l and φ, and their targets.
@@ -641,5 +720,30 @@ mod tests {
     fn mode_display() {
         assert_eq!(IoaaMode(0).to_string(), "nominal");
         assert_eq!(IoaaMode(IoaaMode::DETOUR | IoaaMode::LOWER_RIGHT).to_string(), "detour+lower_phi2");
+    }
+
+    #[test]
+    fn names_round_trip_and_match_serde() {
+        for p in [Part::One, Part::Two, Part::Three, Part::Four, Part::Five] {
+            assert_eq!(serde_json::to_value(p).unwrap(), p.as_str());
+            assert_eq!(p.as_str().parse::<Part>(), Ok(p));
+        }
+        for k in [EventKind::Detected, EventKind::Passed] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.as_str());
+            assert_eq!(k.as_str().parse::<EventKind>(), Ok(k));
+        }
+        for bits in 0..32u8 {
+            let m = IoaaMode(bits);
+            assert_eq!(m.to_string().parse::<IoaaMode>(), Ok(m), "{m}");
+        }
+        assert_eq!(
+            "lower_phi2+raise_phi1".parse::<IoaaMode>(),
+            Ok(IoaaMode(IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT))
+        );
+        let e = "raise_phi1+sideways".parse::<IoaaMode>().unwrap_err();
+        assert_eq!(e.to_string(), "unknown IOAA decision `raise_phi1+sideways`");
+        assert!("".parse::<IoaaMode>().is_err());
+        assert!("six".parse::<Part>().is_err());
+        assert!("Detected".parse::<EventKind>().is_err());
     }
 }

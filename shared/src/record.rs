@@ -262,6 +262,11 @@ impl Metrics {
         }));
     }
 
+    /// Adds one IOAA event already in summary form (e.g. read back from a flight log).
+    pub fn add_event_summary(&mut self, event: EventSummary) {
+        self.events.push(event);
+    }
+
     /// Records corrective control applied at `t`.
     pub fn add_correction(&mut self, t: f64, du: Command, lambda: &[f64]) {
         self.corrective.push(CorrectiveSummary { t, du: [du.x, du.y], lambda: lambda.to_vec() });
