@@ -60,3 +60,128 @@ pub fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// A `formation run` in the background. Dropping it ends the run (SIGINT to its process group,
+/// then SIGKILL), kills anything of its run still alive, removes its iceoryx2 files, and on
+/// failure prints its output.
+pub struct Launch {
+    pub child: Option<std::process::Child>,
+    pub out: std::path::PathBuf,
+    pub output: Option<Output>,
+}
+
+impl Launch {
+    /// Starts `formation run ARGS --out OUT` in its own process group (as a shell would).
+    pub fn start(args: &[&str], out: &Path) -> Self {
+        use std::os::unix::process::CommandExt;
+        let child = Command::new(bin("formation"))
+            .arg("run")
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .process_group(0)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn formation run");
+        Self { child: Some(child), out: out.to_path_buf(), output: None }
+    }
+
+    /// Waits for the run to end by itself, up to `limit`.
+    pub fn wait(&mut self, limit: std::time::Duration) -> &Output {
+        let deadline = std::time::Instant::now() + limit;
+        let mut child = self.child.take().expect("running");
+        loop {
+            if child.try_wait().expect("try_wait").is_some() {
+                break;
+            }
+            if std::time::Instant::now() > deadline {
+                signal_group(&child, nix::sys::signal::Signal::SIGKILL);
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        self.output = Some(child.wait_with_output().expect("wait formation"));
+        self.output.as_ref().expect("output")
+    }
+
+    /// The run id, once the launcher has written it.
+    pub fn run_id(&self) -> Option<String> {
+        std::fs::read_to_string(self.out.join("run-id")).ok().map(|s| s.trim().to_string())
+    }
+
+    /// Waits until `cond` holds (polling), up to `limit`; returns whether it did.
+    pub fn wait_for(&self, limit: std::time::Duration, mut cond: impl FnMut(&Self) -> bool) -> bool {
+        let deadline = std::time::Instant::now() + limit;
+        while std::time::Instant::now() < deadline {
+            if cond(self) {
+                return true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        false
+    }
+
+    /// Sends `sig` to the launcher's whole process group (what Ctrl-C in a terminal does).
+    pub fn signal(&self, sig: nix::sys::signal::Signal) {
+        if let Some(c) = &self.child {
+            signal_group(c, sig);
+        }
+    }
+
+    /// Sends `sig` to the launcher alone.
+    pub fn signal_launcher(&self, sig: nix::sys::signal::Signal) {
+        if let Some(c) = &self.child {
+            let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(c.id() as i32), sig);
+        }
+    }
+}
+
+fn signal_group(c: &std::process::Child, sig: nix::sys::signal::Signal) {
+    let _ = nix::sys::signal::killpg(nix::unistd::Pid::from_raw(c.id() as i32), sig);
+}
+
+/// Processes whose command line mentions `needle`.
+pub fn processes_with(needle: &str) -> Vec<i32> {
+    let me = std::process::id() as i32;
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir("/proc") {
+        for e in rd.flatten() {
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+            if pid == me {
+                continue;
+            }
+            if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+                if String::from_utf8_lossy(&cmd).contains(needle) {
+                    out.push(pid);
+                }
+            }
+        }
+    }
+    out
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            signal_group(&c, nix::sys::signal::Signal::SIGINT);
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+            while std::time::Instant::now() < deadline && c.try_wait().ok().flatten().is_none() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            signal_group(&c, nix::sys::signal::Signal::SIGKILL);
+            self.output = c.wait_with_output().ok();
+        }
+        if let Some(id) = self.run_id() {
+            for pid in processes_with(&id) {
+                let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
+            }
+            let _ = shared::transport::remove_namespace(&id);
+        }
+        if std::thread::panicking() {
+            if let Some(o) = &self.output {
+                eprintln!("--- formation run output ---\n{}", text(o));
+            }
+        }
+    }
+}

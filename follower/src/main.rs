@@ -1,20 +1,90 @@
-//! The `follower` process: observes the leader and itself (eqs. 3-7) and drives to its slot with LQR gain control (eqs. 11-16).
+//! The `follower` process (one per follower): an EKF-style observer of the leader and of itself
+//! (eqs. 3-7) and LQR gain control (eqs. 11-16) to its slot in the formation.
 
 use clap::Parser;
+use iceoryx2::prelude::*;
+use shared::controllers::FollowerController;
+use shared::messages::{CommandWire, LeaderState, Measurement};
+use shared::model::Pose;
+use shared::process::{RunArgs, main_with};
+use shared::scenario::ScenarioError;
+use shared::transport::{self, CommandOutlet, Inlet, Role, Topic, announce_ready};
+use std::process::ExitCode;
 
-/// The follower process of a formation run: observes the leader and itself (eqs. 3-7) and drives to its slot with LQR gain control (eqs. 11-16).
+/// One follower of a formation run.
+///
+/// Each tick, once it has its measurement and the leader's state for that tick, it runs the same
+/// `FollowerController` as `formation sim` and publishes its command for the plant.
+///
+/// `formation run` starts one per slot. To replace follower 1 with your own build, start it by
+/// hand: `follower --run-id ID --scenario runs/ID/scenario.toml --slot 1` (only one process can
+/// publish a robot's command: a second one is refused).
 #[derive(Debug, Parser)]
 #[command(name = "follower", version, about, long_about)]
 struct Args {
-    /// Run id (the iceoryx2 namespace) to join.
-    #[arg(long)]
-    run_id: String,
-    /// Scenario name or file.
-    #[arg(long)]
-    scenario: String,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Which follower: 1 for f1, 2 for f2, … (the scenario's `[[followers]]` in order).
+    #[arg(long, value_name = "N")]
+    slot: usize,
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
-    println!("follower: would join run {} with scenario {}", args.run_id, args.scenario);
+    main_with("follower", || run(&args))
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let scenario = args.run.scenario()?;
+    let n = scenario.followers.len();
+    if args.slot == 0 || args.slot > n {
+        return Err(ScenarioError {
+            origin: args.run.scenario.clone(),
+            detail: format!("--slot {}: the scenario has followers 1 to {n}", args.slot),
+        }
+        .into());
+    }
+    let name = format!("f{}", args.slot);
+    let config = transport::config(&args.run.run_id)?;
+    let node = transport::node(&config, &name)?;
+    let measurement = Inlet::<Measurement>::open(&node, &Topic::Measurement)?;
+    let leader = Inlet::<LeaderState>::open(&node, &Topic::Leader)?;
+    let command = CommandOutlet::open(&node, args.slot, &name)?;
+    announce_ready(&node, Role::Robot(args.slot))?;
+
+    let index = args.slot - 1;
+    let mut ctrl = FollowerController::new(&scenario, index);
+    let ws = transport::waitset()?;
+    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
+    let _gl = ws.attach_notification(&leader.listener).map_err(transport::err("attach leader"))?;
+    let mut m = Box::new(Measurement::ZERO);
+    let mut l = Box::new(LeaderState::ZERO);
+    let (mut have_m, mut have_l) = (false, false);
+    let mut last: Option<u64> = None;
+    let mut failure = None;
+    ws.wait_and_process(|_| {
+        let mut step = || -> anyhow::Result<()> {
+            measurement.drain_events()?;
+            leader.drain_events()?;
+            have_m |= measurement.latest(&mut m)?;
+            have_l |= leader.latest(&mut l)?;
+            if !(have_m && have_l && m.tick == l.tick && last.is_none_or(|t| m.tick > t)) {
+                return Ok(());
+            }
+            let k = m.tick;
+            last = Some(k);
+            let out = ctrl.step(&Pose::from(m.z[args.slot]), &l.view(index));
+            command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
+            Ok(())
+        };
+        match step() {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("follower loop"))?;
+    failure.map_or(Ok(()), Err)
 }

@@ -1,9 +1,15 @@
-//! `formation`: the command users type. Runs scenarios in one process (`sim`), lists and
-//! prints the embedded scenarios (`scenarios`).
+//! `formation`: the command users type. Runs scenarios as processes over iceoryx2 (`run`) or in
+//! one process (`sim`), reads flight logs back (`export`), lists and prints the embedded
+//! scenarios (`scenarios`).
+
+mod children;
+mod export;
+mod report;
+mod run;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use shared::scenario::{EMBEDDED, Scenario, ScenarioError};
+use shared::scenario::{EMBEDDED, Scenario, ScenarioError, TimingMode};
 use shared::sim::Simulation;
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::PathBuf;
@@ -22,6 +28,49 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run a scenario as separate processes (plant, obstacle-sensor, leader, one follower per
+    /// slot) over iceoryx2 shared memory, record a flight log, and write trajectory.csv and
+    /// summary.json (with timing).
+    ///
+    /// Each run gets its own iceoryx2 namespace (run id), so runs never meet. The run directory
+    /// holds scenario.toml (what every process was given), run-id, flight.log, trajectory.csv
+    /// and summary.json. In lockstep mode trajectory.csv is byte-identical to `formation sim`.
+    Run {
+        /// Embedded scenario name or scenario file.
+        #[arg(default_value = "paper-part3")]
+        scenario: String,
+        /// lockstep: the plant waits for every command of tick k (as fast as possible, same
+        /// result as `sim`); realtime: the plant ticks at 1/T on absolute deadlines. Default:
+        /// the scenario's `[timing] mode`.
+        #[arg(long, value_enum)]
+        mode: Option<Mode>,
+        /// Output directory (default runs/<run id>/).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Override a scenario field; repeatable (see `sim --help`).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Seconds every process has to connect before the run is abandoned.
+        #[arg(long, default_value_t = 15.0, value_name = "S")]
+        startup_timeout: f64,
+        /// Print nothing but errors.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Read a flight log back: as trajectory.csv and summary.json in a directory, or as JSON.
+    ///
+    /// A truncated or corrupt log is reported with the byte offset where it breaks; everything
+    /// before it is still exported (and the exit status is 1).
+    Export {
+        /// The flight log (a run directory's flight.log).
+        log: PathBuf,
+        /// Write trajectory.csv and summary.json into this directory.
+        #[arg(long, value_name = "DIR", required_unless_present = "json")]
+        csv: Option<PathBuf>,
+        /// Write the whole log as one JSON document.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+    },
     /// Run a scenario in this one process and write trajectory.csv and summary.json.
     ///
     /// Same scenario and seed give a byte-identical trajectory.csv.
@@ -44,6 +93,15 @@ enum Command {
         #[command(subcommand)]
         action: Option<ScenariosAction>,
     },
+}
+
+/// Timing mode of `formation run`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Mode {
+    /// The plant waits for every robot's command of tick k.
+    Lockstep,
+    /// The plant ticks at 1/T on absolute deadlines.
+    Realtime,
 }
 
 #[derive(Debug, Subcommand)]
@@ -86,6 +144,36 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Run { scenario, mode, out, set, startup_timeout, quiet } => {
+            let mut s = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
+            if let Some(m) = mode {
+                s.timing.mode = match m {
+                    Mode::Lockstep => TimingMode::Lockstep,
+                    Mode::Realtime => TimingMode::Realtime,
+                };
+            }
+            if !(startup_timeout.is_finite() && startup_timeout > 0.0) {
+                return Err(BadInput(format!("--startup-timeout {startup_timeout}: must be > 0")).into());
+            }
+            let outcome = run::run(run::RunOptions {
+                scenario: s,
+                out,
+                startup_timeout: std::time::Duration::from_secs_f64(startup_timeout),
+                quiet,
+            })?;
+            if !quiet {
+                println!("run {} complete: {}", outcome.run_id, outcome.dir.display());
+            }
+            Ok(())
+        }
+        Command::Export { log, csv, json } => {
+            let report = export::export(&log, csv.as_deref(), json.as_deref())?;
+            println!("{report}");
+            if report.damage.is_some() {
+                anyhow::bail!("{} is damaged; exported what came before the damage", log.display());
+            }
+            Ok(())
+        }
         Command::Sim { scenario, out, set, quiet } => sim(&scenario, &out, &set, quiet),
         Command::Scenarios { action: None } => {
             let width = EMBEDDED.iter().map(|(n, _)| n.len()).max().unwrap_or(0);

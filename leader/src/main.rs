@@ -1,20 +1,110 @@
-//! The `leader` process: tracks the reference trajectory (gain and corrective control), runs IOAA and publishes its state and the formation shape.
+//! The `leader` process: tracks the reference trajectory with gain control (and corrective
+//! control when the trajectory constraint changes), runs IOAA on the sensor's obstacle-relative
+//! states, and publishes its state and the formation shape to the followers.
 
 use clap::Parser;
+use iceoryx2::prelude::*;
+use shared::controllers::LeaderController;
+use shared::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
+use shared::model::Pose;
+use shared::process::{RunArgs, main_with};
+use shared::transport::{self, CommandOutlet, Inlet, Outlet, Role, Topic, announce_ready};
+use std::process::ExitCode;
 
-/// The leader process of a formation run: tracks the reference trajectory (gain and corrective control), runs IOAA and publishes its state and the formation shape.
+/// The leader of a formation run.
+///
+/// Each tick, once it has its measurement and its obstacle scan for that tick, it runs the same
+/// `LeaderController` as `formation sim` and publishes the leader state (estimate, u_l,k,
+/// u_l,k+1, each follower's slot, IOAA mode) and its own command.
+///
+/// `formation run` starts it. To run your own leader instead, start the run and replace this
+/// process: `leader --run-id ID --scenario runs/ID/scenario.toml` (only one process can publish
+/// the leader's command).
 #[derive(Debug, Parser)]
 #[command(name = "leader", version, about, long_about)]
 struct Args {
-    /// Run id (the iceoryx2 namespace) to join.
-    #[arg(long)]
-    run_id: String,
-    /// Scenario name or file.
-    #[arg(long)]
-    scenario: String,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
-    println!("leader: would join run {} with scenario {}", args.run_id, args.scenario);
+    main_with("leader", || run(&args))
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let scenario = args.run.scenario()?;
+    let config = transport::config(&args.run.run_id)?;
+    let node = transport::node(&config, "leader")?;
+    let measurement = Inlet::<Measurement>::open(&node, &Topic::Measurement)?;
+    let scan = Inlet::<Scan>::open(&node, &Topic::Scan)?;
+    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader)?;
+    let events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
+    let command = CommandOutlet::open(&node, 0, "leader")?;
+    announce_ready(&node, Role::Robot(0))?;
+
+    let mut ctrl = LeaderController::new(&scenario);
+    let ws = transport::waitset()?;
+    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
+    let _gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
+    let mut m = Box::new(Measurement::ZERO);
+    let mut s = Box::new(Scan::ZERO);
+    let mut have_m = false;
+    let mut have_s = false;
+    let mut state = Box::new(LeaderState::ZERO);
+    let mut ev = Box::new(LeaderEvents::ZERO);
+    let mut readings = Vec::new();
+    let mut last: Option<u64> = None;
+    let mut failure = None;
+    ws.wait_and_process(|_| {
+        let mut step = || -> anyhow::Result<()> {
+            measurement.drain_events()?;
+            scan.drain_events()?;
+            have_m |= measurement.latest(&mut m)?;
+            have_s |= scan.latest(&mut s)?;
+            if !(have_m && have_s && m.tick == s.tick && last.is_none_or(|l| m.tick > l)) {
+                return Ok(());
+            }
+            let k = m.tick;
+            last = Some(k);
+            s.get(0, &mut readings);
+            let out = ctrl.step(k, &Pose::from(m.z[0]), &readings);
+            state.fill(&out.msg, [out.reference.x, out.reference.y], out.gain_fallback);
+            state_out.send(&state)?;
+            let e = &out.msg.estimate;
+            command.send(&CommandWire {
+                tick: k,
+                robot: 0,
+                gain_fallback: u32::from(out.gain_fallback),
+                u: [out.msg.u.x, out.msg.u.y],
+                estimate: [e.x, e.y, e.z],
+                desired: [out.reference.x, out.reference.y],
+                l: 0.0,
+                phi: 0.0,
+            })?;
+            if !out.events.is_empty() || out.correction.is_some() {
+                ev.tick = k;
+                ev.set_events(&out.events);
+                ev.lambdas = 0;
+                if let Some(c) = &out.correction {
+                    ev.du = [c.du.x, c.du.y];
+                    ev.lambdas = c.lambda.len().min(3) as u32;
+                    for (w, l) in ev.lambda.iter_mut().zip(&c.lambda) {
+                        *w = *l;
+                    }
+                }
+                events_out.send(&ev)?;
+            }
+            Ok(())
+        };
+        match step() {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("leader loop"))?;
+    failure.map_or(Ok(()), Err)
 }

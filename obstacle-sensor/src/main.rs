@@ -1,20 +1,71 @@
-//! The `obstacle-sensor` process: publishes the obstacle-relative states s_ob of every robot within d_l.
+//! The `obstacle-sensor` process: from the plant's true states, the obstacle-relative states
+//! s_ob of every robot for every obstacle within d_l (IOAA Step 1), published each tick.
 
 use clap::Parser;
+use iceoryx2::prelude::*;
+use shared::messages::{Scan, Truth};
+use shared::model::Pose;
+use shared::process::{RunArgs, main_with};
+use shared::sensor::scan;
+use shared::transport::{self, Inlet, Outlet, Role, Topic, announce_ready};
+use std::process::ExitCode;
 
-/// The obstacle-sensor process of a formation run: publishes the obstacle-relative states s_ob of every robot within d_l.
+/// The obstacle sensor of a formation run.
+///
+/// Each tick it reads the plant's true states and publishes, per robot, the obstacles within
+/// the scenario's d_l as body-frame relative states [x_ob, y_ob, θ_ob].
+///
+/// `formation run` starts it. By hand: `obstacle-sensor --run-id ID --scenario runs/ID/scenario.toml`.
 #[derive(Debug, Parser)]
 #[command(name = "obstacle-sensor", version, about, long_about)]
 struct Args {
-    /// Run id (the iceoryx2 namespace) to join.
-    #[arg(long)]
-    run_id: String,
-    /// Scenario name or file.
-    #[arg(long)]
-    scenario: String,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
-    println!("obstacle-sensor: would join run {} with scenario {}", args.run_id, args.scenario);
+    main_with("obstacle-sensor", || run(&args))
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let scenario = args.run.scenario()?;
+    let obstacles = scenario.obstacle_points();
+    let config = transport::config(&args.run.run_id)?;
+    let node = transport::node(&config, "sensor")?;
+    let truth = Inlet::<Truth>::open(&node, &Topic::Truth)?;
+    let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
+    announce_ready(&node, Role::Sensor)?;
+    let ws = transport::waitset()?;
+    let _g = ws.attach_notification(&truth.listener).map_err(transport::err("attach truth"))?;
+    let mut t = Box::new(Truth::ZERO);
+    let mut msg = Box::new(Scan::ZERO);
+    let mut readings = Vec::new();
+    let mut last: Option<u64> = None;
+    let mut failure = None;
+    ws.wait_and_process(|_| {
+        let mut step = || -> anyhow::Result<()> {
+            truth.drain_events()?;
+            if truth.latest(&mut t)? && last != Some(t.tick) {
+                last = Some(t.tick);
+                msg.tick = t.tick;
+                msg.robots = t.robots;
+                for r in 0..t.robots as usize {
+                    scan(&Pose::from(t.s[r]), &obstacles, scenario.ioaa.d_l, &mut readings);
+                    msg.set(r, &readings);
+                }
+                out.send(&msg)?;
+            }
+            Ok(())
+        };
+        match step() {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("sensor loop"))?;
+    failure.map_or(Ok(()), Err)
 }

@@ -1,20 +1,257 @@
-//! The `plant` process: owns the true state of every robot, integrates eq. (1) at T_c and publishes each robot's measurement.
+//! The `plant` process: owns the true state of every robot, integrates eq. (1) at T_c, publishes
+//! each robot's measurement (and the truth for the sensor), applies each robot's latest command,
+//! and records every tick for the launcher's flight log.
 
+use anyhow::Context;
 use clap::Parser;
+use iceoryx2::prelude::*;
+use shared::messages::{CommandWire, MAX_ROBOTS, Measurement, Progress, Record, RecordRow, Truth};
+use shared::model::{Command, Pose};
+use shared::plant::Plant;
+use shared::process::{RunArgs, main_with};
+use shared::scenario::{Scenario, TimingMode};
+use shared::transport::{
+    self, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Timer, Topic, announce_ready, command_subscriber, events,
+};
+use std::process::ExitCode;
 
-/// The plant process of a formation run: owns the true state of every robot, integrates eq. (1) at T_c and publishes each robot's measurement.
+/// The plant of a formation run.
+///
+/// It integrates eq. (1) for every robot of the scenario at T_c = `period`. In lockstep it waits
+/// for every robot's command of tick k before integrating (as fast as the machine allows); in
+/// realtime it ticks on absolute timerfd deadlines and a command missing at the tick is a
+/// deadline miss (the last command is held).
+///
+/// `formation run` starts it. To start it by hand against a run id (e.g. with your own
+/// controllers): `plant --run-id ID --scenario runs/ID/scenario.toml --no-wait`.
 #[derive(Debug, Parser)]
 #[command(name = "plant", version, about, long_about)]
 struct Args {
-    /// Run id (the iceoryx2 namespace) to join.
+    #[command(flatten)]
+    run: RunArgs,
+    /// Start ticking at once instead of waiting for the launcher's start event.
     #[arg(long)]
-    run_id: String,
-    /// Scenario name or file.
-    #[arg(long)]
-    scenario: String,
+    no_wait: bool,
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
-    println!("plant: would join run {} with scenario {}", args.run_id, args.scenario);
+    main_with("plant", || run(&args))
+}
+
+struct Loop {
+    plant: Plant,
+    mode: TimingMode,
+    period_ns: i64,
+    last_tick: u64,
+    k: u64,
+    robots: usize,
+    latest: Vec<Option<CommandWire>>,
+    applied: Vec<CommandWire>,
+    recorded: Option<u64>,
+    record: Box<Record>,
+    measurement: Box<Measurement>,
+    truth: Box<Truth>,
+    z: Vec<Pose>,
+    commands: Vec<Command>,
+    started_ns: i64,
+    done: bool,
+}
+
+impl Loop {
+    fn new(s: &Scenario) -> Self {
+        let robots = s.followers.len() + 1;
+        Self {
+            plant: Plant::new(s),
+            mode: s.timing.mode,
+            period_ns: (s.period * 1e9).round() as i64,
+            last_tick: s.ticks(),
+            k: 0,
+            robots,
+            latest: vec![None; robots],
+            applied: (0..robots).map(|r| CommandWire::zero(r as u32)).collect(),
+            recorded: None,
+            record: Box::new(Record::ZERO),
+            measurement: Box::new(Measurement::ZERO),
+            truth: Box::new(Truth::ZERO),
+            z: Vec::with_capacity(robots),
+            commands: vec![Command::zeros(); robots],
+            started_ns: 0,
+            done: false,
+        }
+    }
+
+    /// Publishes tick k's measurements and truth.
+    fn publish(&mut self, m: &Outlet<Measurement>, t: &Outlet<Truth>) -> anyhow::Result<()> {
+        self.plant.measure(&mut self.z);
+        self.measurement.tick = self.k;
+        self.measurement.robots = self.robots as u32;
+        self.truth.tick = self.k;
+        self.truth.robots = self.robots as u32;
+        for (r, (z, s)) in self.z.iter().zip(self.plant.states()).enumerate() {
+            self.measurement.z[r] = [z.x, z.y, z.z];
+            self.truth.s[r] = [s.x, s.y, s.z];
+        }
+        t.send(&self.truth)?;
+        m.send(&self.measurement)?;
+        Ok(())
+    }
+
+    fn poll(&mut self, subs: &[iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>]) -> anyhow::Result<()> {
+        for (r, sub) in subs.iter().enumerate() {
+            while let Some(s) = sub.receive().map_err(transport::err("receive command"))? {
+                let c = *s.payload();
+                if c.robot as usize == r && c.tick <= self.k {
+                    self.latest[r] = Some(c);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn have_all(&self) -> bool {
+        self.latest.iter().all(|c| c.is_some_and(|c| c.tick == self.k))
+    }
+
+    fn window_open(&self) -> bool {
+        self.k < self.recorded.map_or(0, |r| r + 1) + RECORD_WINDOW
+    }
+
+    /// Records tick k with the commands that arrived for it (holding the last one of any robot
+    /// that missed), integrates to k+1.
+    fn finish(&mut self, out: &Outlet<Record>, period_error_ns: Option<i64>) -> anyhow::Result<()> {
+        let k = self.k;
+        let rec = &mut *self.record;
+        rec.tick = k;
+        rec.robots = self.robots as u32;
+        rec.flags = if k >= self.last_tick { Record::LAST } else { 0 };
+        if let Some(e) = period_error_ns {
+            rec.flags |= Record::HAS_PERIOD_ERROR;
+            rec.period_error_ns = e;
+        }
+        for r in 0..self.robots {
+            let fresh = self.latest[r].filter(|c| c.tick == k);
+            rec.missed[r] = u8::from(fresh.is_none());
+            if let Some(c) = fresh {
+                self.applied[r] = c;
+            }
+            let s = self.plant.states()[r];
+            rec.rows[r] = RecordRow { truth: [s.x, s.y, s.z], command: self.applied[r] };
+            self.commands[r] = self.applied[r].command();
+        }
+        out.send(rec)?;
+        self.plant.integrate(&self.commands);
+        if k >= self.last_tick {
+            self.done = true;
+        } else {
+            self.k += 1;
+        }
+        Ok(())
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let scenario = args.run.scenario()?;
+    anyhow::ensure!(scenario.followers.len() < MAX_ROBOTS, "too many robots");
+    let config = transport::config(&args.run.run_id)?;
+    let node = transport::node(&config, "plant")?;
+    let measurement = Outlet::<Measurement>::open(&node, &Topic::Measurement)?;
+    let truth = Outlet::<Truth>::open(&node, &Topic::Truth)?;
+    let record = Outlet::<Record>::open(&node, &Topic::Record)?;
+    let progress = Inlet::<Progress>::open(&node, &Topic::Progress)?;
+    let subs = scenario
+        .robot_names()
+        .iter()
+        .map(|n| command_subscriber(&node, n))
+        .collect::<Result<Vec<_>, _>>()
+        .context("opening the command services")?;
+    let commands = transport::listener(&node, events::COMMANDS)?;
+    let start = transport::listener(&node, events::START)?;
+    let timer = Timer::new()?;
+    announce_ready(&node, Role::Plant)?;
+
+    let ws = transport::waitset()?;
+    if !args.no_wait {
+        let g = ws.attach_notification(&start).map_err(transport::err("attach start"))?;
+        let mut started = false;
+        ws.wait_and_process(|id| {
+            if id.has_event_from(&g) {
+                started = true;
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(transport::err("wait for start"))?;
+        drop(g);
+        if !started {
+            return Ok(()); // terminated before the start
+        }
+    }
+
+    let mut lp = Loop::new(&scenario);
+    let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
+    let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
+    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    lp.started_ns = transport::now_ns();
+    lp.publish(&measurement, &truth)?;
+    if lp.mode == TimingMode::Realtime {
+        timer.fire_at(lp.started_ns + lp.period_ns)?;
+    }
+    let mut failure: Option<anyhow::Error> = None;
+    let result = ws
+        .wait_and_process(|id| {
+            let mut step = || -> anyhow::Result<()> {
+                if id.has_event_from(&g_prog) {
+                    progress.drain_events()?;
+                    progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+                }
+                if id.has_event_from(&g_cmd) {
+                    commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
+                }
+                if lp.done {
+                    return Ok(());
+                }
+                lp.poll(&subs)?;
+                match lp.mode {
+                    TimingMode::Lockstep => {
+                        // Flow control only when a recorder listens (a hand-started plant may
+                        // have none).
+                        let recorder = record.subscribers() > 0;
+                        while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
+                            lp.finish(&record, None)?;
+                            if !lp.done {
+                                lp.publish(&measurement, &truth)?;
+                            }
+                        }
+                    }
+                    TimingMode::Realtime => {
+                        if id.has_event_from(&g_timer) {
+                            timer.ack();
+                            let due = lp.started_ns + (lp.k as i64 + 1) * lp.period_ns;
+                            let late = transport::now_ns() - due;
+                            lp.finish(&record, Some(late))?;
+                            if !lp.done {
+                                lp.publish(&measurement, &truth)?;
+                                timer.fire_at(due + lp.period_ns)?;
+                            }
+                        }
+                    }
+                }
+                Ok(())
+            };
+            match step() {
+                Ok(()) => CallbackProgression::Continue,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        })
+        .map_err(transport::err("plant loop"))?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let _ = result;
+    drop((g_cmd, g_prog, g_timer));
+    Ok(())
 }

@@ -27,7 +27,7 @@ fn follower_step(c: &mut Criterion) {
         let tick = sim.step();
         let z_l = tick.rows[0].truth;
         let out = leader.step(k, &z_l, &[]);
-        msgs.push(out.msg);
+        msgs.push(out.msg.view(0));
         zs.push(tick.rows[1].truth);
     }
     c.bench_function("follower controller step (2 EKF + Riccati + gain)", |b| {

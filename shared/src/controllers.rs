@@ -30,6 +30,26 @@ pub struct LeaderMsg {
     pub mode: IoaaMode,
 }
 
+/// What one follower needs of the leader's message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderView {
+    /// The leader's measurement Q_k.
+    pub z: Pose,
+    /// u_l,k.
+    pub u: Command,
+    /// u_l,k+1 (planned).
+    pub u_next: Command,
+    /// This follower's slot.
+    pub slot: SlotState,
+}
+
+impl LeaderMsg {
+    /// The view of follower `index` (0-based).
+    pub fn view(&self, index: usize) -> LeaderView {
+        LeaderView { z: self.z, u: self.u, u_next: self.u_next, slot: self.slots[index] }
+    }
+}
+
 /// What the leader computed at a tick, beyond its message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LeaderOutput {
@@ -265,7 +285,7 @@ impl FollowerController {
     }
 
     /// One tick: its own measurement and the leader's message in, command out.
-    pub fn step(&mut self, z: &Pose, leader: &LeaderMsg) -> FollowerOutput {
+    pub fn step(&mut self, z: &Pose, leader: &LeaderView) -> FollowerOutput {
         let t = self.period;
         if let Some(u) = self.last_u {
             self.own.predict(&u, t);
@@ -275,7 +295,7 @@ impl FollowerController {
             self.leader.predict(&u, t);
             self.leader.update(&leader.z);
         }
-        let s0 = leader.slots[self.index];
+        let s0 = leader.slot;
         let s1 = s0.advanced(self.filter_omega, t);
         let s2 = s1.advanced(self.filter_omega, t);
         let l0 = self.leader.s;

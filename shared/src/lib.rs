@@ -1,5 +1,6 @@
 //! The library every formation process links: the paper's mathematics as pure functions, the
-//! scenario format, the in-process simulator, and (later) the messages and transport.
+//! scenario format, the in-process simulator, the messages and the
+//! iceoryx2 transport of the multi-process system.
 //!
 //! The controller is the observer-based leader-following formation control with obstacle
 //! avoidance of `../shared/paper/observer-formation-control.md`, read as `SPEC.md` says.
@@ -21,6 +22,9 @@
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
 //! - [`codec`]: the one module that knows bincode.
 //! - [`flightlog`]: the flight log of multi-process runs.
+//! - [`messages`]: the `#[repr(C)]` payloads that cross processes.
+//! - [`transport`]: iceoryx2 namespaces, services and QoS, the timerfd.
+//! - [`process`]: arguments and exit codes shared by the process binaries.
 
 pub mod angle;
 pub mod codec;
@@ -30,11 +34,14 @@ pub mod ekf;
 pub mod filter;
 pub mod flightlog;
 pub mod ioaa;
+pub mod messages;
 pub mod model;
 pub mod plant;
+pub mod process;
 pub mod record;
 pub mod reference;
 pub mod riccati;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;
+pub mod transport;

@@ -88,7 +88,7 @@ impl Simulation {
         self.commands.push(lo.msg.u);
         let mut fallbacks = 0;
         for (i, f) in self.followers.iter_mut().enumerate() {
-            let out = f.step(&self.z[i + 1], &lo.msg);
+            let out = f.step(&self.z[i + 1], &lo.msg.view(i));
             fallbacks += usize::from(out.gain_fallback);
             self.rows.push(Row {
                 truth: truth[i + 1],

@@ -1,0 +1,123 @@
+//! The launcher's child processes: spawned with their output prefixed by name, and always
+//! reaped, even when the launcher fails or panics.
+
+use anyhow::Context;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One child process.
+#[derive(Debug)]
+pub struct Proc {
+    /// Its name in the run (`plant`, `sensor`, `leader`, `f1`, …).
+    pub name: String,
+    child: Child,
+    pumps: Vec<JoinHandle<()>>,
+    /// Its exit status once reaped.
+    pub status: Option<ExitStatus>,
+}
+
+/// All children of a run. Dropping it terminates and reaps every one still running.
+#[derive(Debug, Default)]
+pub struct Children {
+    procs: Vec<Proc>,
+}
+
+/// Where the process binaries are: next to the running `formation`.
+pub fn bin_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the formation binary")?;
+    exe.parent().map(Path::to_path_buf).context("the formation binary has no directory")
+}
+
+fn pump<R: std::io::Read + Send + 'static>(name: String, src: R, to_stderr: bool) -> JoinHandle<()> {
+    std::thread::spawn(move || {
+        for line in BufReader::new(src).lines() {
+            let Ok(line) = line else { break };
+            if to_stderr {
+                let _ = writeln!(std::io::stderr(), "[{name}] {line}");
+            } else {
+                let _ = writeln!(std::io::stdout(), "[{name}] {line}");
+            }
+        }
+    })
+}
+
+impl Children {
+    /// Spawns `bin` (a file name in [`bin_dir`]) as `name` with `args`, its output prefixed.
+    pub fn spawn(&mut self, name: &str, bin: &str, args: &[String]) -> anyhow::Result<()> {
+        let path = bin_dir()?.join(bin);
+        anyhow::ensure!(
+            path.exists(),
+            "{} is missing: build the workspace (`cargo build --workspace`) so it sits next to formation",
+            path.display()
+        );
+        let mut child = Command::new(&path)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("starting {name} ({})", path.display()))?;
+        let mut pumps = Vec::new();
+        if let Some(o) = child.stdout.take() {
+            pumps.push(pump(name.to_string(), o, false));
+        }
+        if let Some(e) = child.stderr.take() {
+            pumps.push(pump(name.to_string(), e, true));
+        }
+        self.procs.push(Proc { name: name.to_string(), child, pumps, status: None });
+        Ok(())
+    }
+
+    /// The first child that has exited since the last call, with its status.
+    pub fn exited(&mut self) -> Option<(String, ExitStatus)> {
+        for p in &mut self.procs {
+            if p.status.is_none() {
+                if let Ok(Some(st)) = p.child.try_wait() {
+                    p.status = Some(st);
+                    return Some((p.name.clone(), st));
+                }
+            }
+        }
+        None
+    }
+
+    /// Sends SIGTERM to every running child, waits up to `grace` for them, then SIGKILLs the
+    /// rest; reaps all and joins their output pumps.
+    pub fn stop_all(&mut self, grace: Duration) {
+        for p in &mut self.procs {
+            if p.status.is_none() {
+                if let Ok(pid) = i32::try_from(p.child.id()) {
+                    let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
+                }
+            }
+        }
+        let deadline = Instant::now() + grace;
+        for p in &mut self.procs {
+            while p.status.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.status = Some(st),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+                    _ => {
+                        let _ = p.child.kill();
+                        p.status = p.child.wait().ok();
+                        break;
+                    }
+                }
+            }
+            for h in p.pumps.drain(..) {
+                let _ = h.join();
+            }
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.stop_all(Duration::from_secs(3));
+    }
+}

@@ -1,0 +1,136 @@
+//! What a multi-process run leaves in its directory: `trajectory.csv` and `summary.json` made
+//! from the flight log (the same files `formation sim` writes), plus the run's timing.
+
+use anyhow::Context;
+use serde::Serialize;
+use shared::flightlog::{LogContents, LogRecord, export_csv, read_log};
+use shared::scenario::{Scenario, TimingMode};
+use std::path::Path;
+
+/// Percentiles of a set of microsecond values.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+    /// How many values.
+    pub samples: usize,
+}
+
+/// Percentiles of `v` (sorted in place); None if empty.
+pub fn percentiles(v: &mut [f64]) -> Option<Percentiles> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    Some(Percentiles { p50: at(0.5), p99: at(0.99), max: v[v.len() - 1], samples: v.len() })
+}
+
+/// `summary.json → timing`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Timing {
+    /// lockstep or realtime.
+    pub mode: TimingMode,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// Ticks the plant published that the recorder never got (should be 0).
+    pub lost_records: u64,
+    /// Deadline misses per robot (commands not there at the tick; the last one was held).
+    pub deadline_misses: std::collections::BTreeMap<String, u64>,
+    /// |actual tick period − T| in µs (realtime).
+    pub period_jitter_us: Option<Percentiles>,
+    /// How late the plant woke after each deadline, in µs (realtime).
+    pub wakeup_latency_us: Option<Percentiles>,
+    /// Ticks per second of wall time.
+    pub ticks_per_second: f64,
+    /// Wall time of the run (s).
+    pub wall_time_s: f64,
+}
+
+/// Timing of the run in `log`.
+pub fn timing(log: &LogContents, mode: TimingMode, period: f64, lost: u64) -> Timing {
+    let names = log.header.as_ref().map(|h| h.robots.clone()).unwrap_or_default();
+    let mut misses = vec![0u64; names.len()];
+    let mut late = Vec::new();
+    let mut jitter = Vec::new();
+    let mut prev: Option<(u64, i64)> = None;
+    let mut ticks = 0u64;
+    let mut wall = 0.0;
+    for r in &log.records {
+        match r {
+            LogRecord::Tick(t) => {
+                ticks += 1;
+                for &m in &t.missed {
+                    if let Some(c) = misses.get_mut(usize::from(m)) {
+                        *c += 1;
+                    }
+                }
+                if let Some(e) = t.period_error_ns {
+                    late.push(e as f64 / 1e3);
+                    if let Some((pk, pe)) = prev {
+                        if t.tick == pk + 1 {
+                            jitter.push(((e - pe) as f64 / 1e3).abs());
+                        }
+                    }
+                    prev = Some((t.tick, e));
+                }
+            }
+            LogRecord::End(e) => wall = e.wall_time_s,
+            _ => {}
+        }
+    }
+    let _ = period;
+    Timing {
+        mode,
+        ticks,
+        lost_records: lost,
+        deadline_misses: names.into_iter().zip(misses).collect(),
+        period_jitter_us: percentiles(&mut jitter),
+        wakeup_latency_us: percentiles(&mut late),
+        ticks_per_second: if wall > 0.0 { ticks as f64 / wall } else { 0.0 },
+        wall_time_s: wall,
+    }
+}
+
+/// Writes `trajectory.csv` and `summary.json` (with `timing`) from the run's flight log and
+/// prints the summary unless `quiet`.
+pub fn write_run_outputs(
+    log_path: &Path,
+    dir: &Path,
+    scenario: &Scenario,
+    lost: u64,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let log = read_log(log_path).with_context(|| format!("reading {}", log_path.display()))?;
+    if let Some(d) = &log.damage {
+        eprintln!("formation: warning: {} is damaged at byte {}: {}", log_path.display(), d.offset, d.reason);
+    }
+    let summary = export_csv(&log, dir).with_context(|| format!("writing results to {}", dir.display()))?;
+    let timing = timing(&log, scenario.timing.mode, scenario.period, lost);
+    let mut json = serde_json::to_value(&summary).context("encoding summary")?;
+    if let Some(run_id) = log.header.as_ref().map(|h| h.run_id.clone()) {
+        json["run_id"] = run_id.into();
+    }
+    json["timing"] = serde_json::to_value(&timing).context("encoding timing")?;
+    let path = dir.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json).context("encoding summary")? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    if !quiet {
+        print!("{}", summary.human());
+        let misses: u64 = timing.deadline_misses.values().sum();
+        print!(
+            "  timing: {:?}, {} ticks at {:.0} ticks/s, {} deadline misses",
+            timing.mode, timing.ticks, timing.ticks_per_second, misses
+        );
+        if let Some(j) = &timing.period_jitter_us {
+            print!(", period jitter p50 {:.1} µs p99 {:.1} µs max {:.1} µs", j.p50, j.p99, j.max);
+        }
+        println!();
+        println!("wrote {}", dir.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,298 @@
+//! `formation run`: the whole system as separate processes over iceoryx2.
+
+use crate::children::Children;
+use anyhow::{Context, bail};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use shared::flightlog::{
+    CorrectionRecord, EndRecord, FORMAT_VERSION, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
+};
+use shared::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
+use shared::scenario::Scenario;
+use shared::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// What `formation run` was asked to do.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The loaded scenario (overrides applied).
+    pub scenario: Scenario,
+    /// Output directory; `runs/<run id>` if none.
+    pub out: Option<PathBuf>,
+    /// How long every process has to connect.
+    pub startup_timeout: Duration,
+    /// No progress or summary output.
+    pub quiet: bool,
+}
+
+/// A run that completed.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// The run id.
+    pub run_id: String,
+    /// Where its files are.
+    pub dir: PathBuf,
+}
+
+/// The launcher's view of the run while it records.
+struct Recorder {
+    log: LogWriter,
+    pending: BTreeMap<u64, Vec<LogRecord>>,
+    ticks: u64,
+    last_tick: Option<u64>,
+    lost: u64,
+    done: bool,
+}
+
+impl Recorder {
+    fn on_record(&mut self, rec: &Record, t: f64) -> anyhow::Result<()> {
+        if let Some(last) = self.last_tick {
+            if rec.tick <= last {
+                return Ok(());
+            }
+            self.lost += rec.tick - last - 1;
+        }
+        let n = (rec.robots as usize).min(MAX_ROBOTS);
+        let rows = rec.rows[..n]
+            .iter()
+            .map(|r| {
+                let c = &r.command;
+                RowRecord { truth: r.truth, estimate: c.estimate, desired: c.desired, command: c.u, l: c.l, phi: c.phi }
+            })
+            .collect();
+        let missed = (0..n).filter(|&r| rec.missed[r] != 0).map(|r| r as u16).collect();
+        let period_error_ns = (rec.flags & Record::HAS_PERIOD_ERROR != 0).then_some(rec.period_error_ns);
+        self.log.write(&LogRecord::Tick(TickFrame { tick: rec.tick, t, rows, missed, period_error_ns }))?;
+        let later = self.pending.split_off(&(rec.tick + 1));
+        for (_, recs) in std::mem::replace(&mut self.pending, later) {
+            for r in recs {
+                self.log.write(&r)?;
+            }
+        }
+        self.ticks += 1;
+        self.last_tick = Some(rec.tick);
+        if rec.flags & Record::LAST != 0 {
+            self.done = true;
+        }
+        Ok(())
+    }
+
+    fn on_events(&mut self, ev: &LeaderEvents) {
+        let slot = self.pending.entry(ev.tick).or_default();
+        slot.extend(ev.events().map(|e| LogRecord::Ioaa(IoaaRecord::from(&e))));
+        if ev.lambdas > 0 {
+            slot.push(LogRecord::Correction(CorrectionRecord {
+                tick: ev.tick,
+                du: ev.du,
+                lambda: ev.lambda[..(ev.lambdas as usize).min(3)].to_vec(),
+            }));
+        }
+    }
+}
+
+/// Runs the scenario as processes; returns once every child is reaped and the namespace is gone.
+pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
+    let scenario = opts.scenario;
+    let run_id = transport::new_run_id();
+    let dir = opts.out.unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let scenario_path = dir.join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml())
+        .with_context(|| format!("cannot write {}", scenario_path.display()))?;
+    std::fs::write(dir.join("run-id"), format!("{run_id}\n")).context("writing run-id")?;
+    // For the stock iox2 tools: `cd DIR && iox2 service list` sees this run's services.
+    std::fs::create_dir_all(dir.join("config")).context("creating config/")?;
+    std::fs::write(dir.join("config").join("iceoryx2.toml"), transport::config_toml(&run_id)?)
+        .context("writing config/iceoryx2.toml")?;
+    let result = record_run(&scenario, &run_id, &dir, &scenario_path, opts.startup_timeout, opts.quiet);
+    // Whatever happened, the namespace goes (the children are reaped by now).
+    let cleanup = transport::remove_namespace(&run_id);
+    let outcome = result?;
+    cleanup.with_context(|| format!("removing the iceoryx2 files of run {run_id}"))?;
+    Ok(outcome)
+}
+
+fn record_run(
+    scenario: &Scenario,
+    run_id: &str,
+    dir: &Path,
+    scenario_path: &Path,
+    startup_timeout: Duration,
+    quiet: bool,
+) -> anyhow::Result<RunOutcome> {
+    let config = transport::config(run_id)?;
+    let node = transport::node(&config, "launcher")?;
+    let records = Inlet::<Record>::open(&node, &Topic::Record)?;
+    let leader_events = Inlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
+    let progress = Outlet::<Progress>::open(&node, &Topic::Progress)?;
+    let ready = transport::listener(&node, events::READY)?;
+    let start = transport::notifier(&node, events::START)?;
+    let timer = Timer::new()?;
+
+    let names = scenario.robot_names();
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v = vec!["--run-id".to_string(), run_id.to_string(), "--scenario".to_string()];
+        v.push(scenario_path.display().to_string());
+        v.extend_from_slice(extra);
+        v
+    };
+    let mut children = Children::default();
+    let mut expected: Vec<(EventId, String)> = vec![(ready_id(Role::Plant), "plant".into())];
+    expected.push((ready_id(Role::Sensor), "sensor".into()));
+    children.spawn("plant", "plant", &common(&[]))?;
+    children.spawn("sensor", "obstacle-sensor", &common(&[]))?;
+    children.spawn("leader", "leader", &common(&[]))?;
+    expected.push((ready_id(Role::Robot(0)), "leader".into()));
+    for (i, name) in names.iter().enumerate().skip(1) {
+        children.spawn(name, "follower", &common(&["--slot".into(), i.to_string()]))?;
+        expected.push((ready_id(Role::Robot(i)), name.clone()));
+    }
+
+    // Wait until every process has opened its ports.
+    let ws = transport::waitset()?;
+    {
+        let g_ready = ws.attach_notification(&ready).map_err(transport::err("attach ready"))?;
+        let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+        timer.every(Duration::from_millis(20))?;
+        let deadline = Instant::now() + startup_timeout;
+        let mut failure: Option<String> = None;
+        let r = ws
+            .wait_and_process(|id| {
+                if id.has_event_from(&g_ready) {
+                    let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
+                }
+                if id.has_event_from(&g_timer) {
+                    timer.ack();
+                    if let Some((name, st)) = children.exited() {
+                        failure = Some(format!("{name} exited during start-up ({st})"));
+                    } else if Instant::now() > deadline {
+                        let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
+                        failure = Some(format!(
+                            "{} did not come up within {:.1} s",
+                            missing.join(", "),
+                            startup_timeout.as_secs_f64()
+                        ));
+                    }
+                }
+                if expected.is_empty() || failure.is_some() {
+                    CallbackProgression::Stop
+                } else {
+                    CallbackProgression::Continue
+                }
+            })
+            .map_err(transport::err("waiting for the processes"))?;
+        drop((g_ready, g_timer));
+        if let Some(f) = failure {
+            children.stop_all(Duration::from_secs(2));
+            bail!("run {run_id}: {f}");
+        }
+        if !matches!(r, WaitSetRunResult::StopRequest) {
+            children.stop_all(Duration::from_secs(2));
+            bail!("run {run_id}: interrupted during start-up");
+        }
+    }
+
+    let header = LogHeader {
+        format_version: FORMAT_VERSION,
+        run_id: run_id.to_string(),
+        mode: scenario.timing.mode,
+        scenario_toml: scenario.to_toml(),
+        robots: names.clone(),
+        started_unix_ms: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64),
+    };
+    let log_path = dir.join("flight.log");
+    let log = LogWriter::create(&log_path, &header).with_context(|| format!("creating {}", log_path.display()))?;
+    let mut rec = Recorder { log, pending: BTreeMap::new(), ticks: 0, last_tick: None, lost: 0, done: false };
+    let total = scenario.ticks() + 1;
+    let show = !quiet && std::io::stderr().is_terminal();
+    let started = Instant::now();
+    start.notify().map_err(transport::err("notify start"))?;
+    timer.every(Duration::from_millis(100))?;
+
+    let g_rec = ws.attach_notification(&records.listener).map_err(transport::err("attach records"))?;
+    let g_ev = ws.attach_notification(&leader_events.listener).map_err(transport::err("attach leader events"))?;
+    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut buf = Box::new(Record::ZERO);
+    let result = ws
+        .wait_and_process(|id| {
+            let mut step = || -> anyhow::Result<()> {
+                if id.has_event_from(&g_ev) {
+                    leader_events.drain_events()?;
+                    leader_events.for_each(|e| rec.on_events(e))?;
+                }
+                if id.has_event_from(&g_rec) {
+                    records.drain_events()?;
+                    let mut last = None;
+                    let mut err = None;
+                    records.for_each(|r| {
+                        *buf = *r;
+                        if err.is_none() {
+                            err = rec.on_record(&buf, scenario.time(buf.tick)).err();
+                        }
+                        last = Some(buf.tick);
+                    })?;
+                    if let Some(e) = err {
+                        return Err(e);
+                    }
+                    if let Some(t) = last {
+                        progress.send(&Progress { tick: t })?;
+                    }
+                }
+                if id.has_event_from(&g_timer) {
+                    timer.ack();
+                    if let Some((name, st)) = children.exited() {
+                        bail!("{name} exited during the run ({st})");
+                    }
+                    if show {
+                        eprint!("\r{}: tick {}/{} ", scenario.name, rec.ticks, total);
+                    }
+                }
+                Ok(())
+            };
+            match step() {
+                Ok(()) if rec.done => CallbackProgression::Stop,
+                Ok(()) => CallbackProgression::Continue,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        })
+        .map_err(transport::err("recording the run"));
+    drop((g_rec, g_ev, g_timer));
+    if show {
+        eprintln!();
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let (completed, reason) = match (&result, &failure) {
+        (_, Some(e)) => (false, format!("{e:#}")),
+        (Ok(WaitSetRunResult::StopRequest), None) if rec.done => (true, "completed".to_string()),
+        (Ok(WaitSetRunResult::Interrupt), None) => (false, "interrupted (SIGINT)".to_string()),
+        (Ok(WaitSetRunResult::TerminationRequest), None) => (false, "terminated (SIGTERM)".to_string()),
+        (Ok(_), None) => (false, "stopped".to_string()),
+        (Err(e), None) => (false, format!("{e:#}")),
+    };
+    // Anything the leader reported after the last record still goes in the log.
+    for (_, recs) in std::mem::take(&mut rec.pending) {
+        for r in recs {
+            rec.log.write(&r)?;
+        }
+    }
+    rec.log.write(&LogRecord::End(EndRecord { ticks: rec.ticks, reason: reason.clone(), wall_time_s: wall }))?;
+    rec.log.finish().with_context(|| format!("writing {}", log_path.display()))?;
+    children.stop_all(Duration::from_secs(3));
+    drop(children);
+    let lost = rec.lost;
+
+    crate::report::write_run_outputs(&log_path, dir, scenario, lost, quiet)?;
+    if !completed {
+        bail!("run {run_id} did not complete: {reason} (partial results in {})", dir.display());
+    }
+    Ok(RunOutcome { run_id: run_id.to_string(), dir: dir.to_path_buf() })
+}

@@ -1,0 +1,39 @@
+//! What every process binary shares: the arguments that join a run, the scenario, and the exit
+//! code convention (0 ok, 1 runtime failure, 2 bad usage or input).
+
+use crate::scenario::{Scenario, ScenarioError};
+use std::process::ExitCode;
+
+/// The arguments that join a process to a run.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Run id: the iceoryx2 namespace of the run to join (`formation run` prints it and writes
+    /// it to the run directory).
+    #[arg(long, value_name = "ID")]
+    pub run_id: String,
+    /// Scenario: an embedded name or a TOML file. Use the run's own `scenario.toml` (in its run
+    /// directory) so every process agrees.
+    #[arg(long, value_name = "SCENARIO")]
+    pub scenario: String,
+    /// Override a scenario field (as `formation --set`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl RunArgs {
+    /// Loads and validates the scenario.
+    pub fn scenario(&self) -> Result<Scenario, ScenarioError> {
+        Scenario::load(&self.scenario, &self.set)
+    }
+}
+
+/// Runs `f` and maps its result to the exit code, printing the error chain as `NAME: error: …`.
+pub fn main_with(name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
+    match f() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: error: {e:#}");
+            if e.downcast_ref::<ScenarioError>().is_some() { ExitCode::from(2) } else { ExitCode::from(1) }
+        }
+    }
+}

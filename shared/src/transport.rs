@@ -1,0 +1,489 @@
+//! iceoryx2 transport: one namespace per run, the service layout, one place that sets the
+//! project's QoS, and a timerfd the WaitSets can wait on.
+//!
+//! # Services of a run (SPEC §8)
+//! | topic | publisher → subscribers |
+//! | --- | --- |
+//! | `formation/measurement` | plant → leader, followers ([`Measurement`]) |
+//! | `formation/truth` | plant → sensor ([`Truth`]) |
+//! | `formation/scan` | sensor → leader, followers ([`Scan`]) |
+//! | `formation/leader` | leader → followers ([`LeaderState`]) |
+//! | `formation/leader-events` | leader → recorder ([`LeaderEvents`], only when there are any) |
+//! | `formation/command/<robot>` | that robot → plant ([`CommandWire`]; one publisher at most) |
+//! | `formation/record` | plant → recorder ([`Record`]) |
+//! | `formation/progress` | recorder → plant ([`Progress`]) |
+//!
+//! Every topic has an event service of the same name whose notifications wake the subscribers;
+//! the robots and the recorder wake the plant through the one `formation/commands` event
+//! (event id = robot index, or [`RECORDER_EVENT`]). Processes announce themselves on
+//! `formation/ready` (event id [`ready_id`]) and the plant starts on `formation/start`.
+//!
+//! [`Measurement`]: crate::messages::Measurement
+//! [`Truth`]: crate::messages::Truth
+//! [`Scan`]: crate::messages::Scan
+//! [`LeaderState`]: crate::messages::LeaderState
+//! [`LeaderEvents`]: crate::messages::LeaderEvents
+//! [`CommandWire`]: crate::messages::CommandWire
+//! [`Record`]: crate::messages::Record
+//! [`Progress`]: crate::messages::Progress
+
+use crate::messages::MAX_ROBOTS;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use nix::sys::time::TimeSpec;
+use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use std::fmt::Debug;
+use std::os::fd::{AsFd, AsRawFd};
+use std::path::PathBuf;
+use std::time::Duration;
+use thiserror::Error;
+
+/// The iceoryx2 service type every process uses.
+pub type Ipc = ipc::Service;
+
+/// Where each run's iceoryx2 files live: `<RUN_ROOT>/<run id>/`.
+pub const RUN_ROOT: &str = "/tmp/iceoryx2/formation";
+
+/// Event id the recorder uses on `formation/commands` when it has written a tick.
+pub const RECORDER_EVENT: usize = 200;
+
+/// Largest event id in use.
+const EVENT_ID_MAX: usize = 255;
+/// Ports per service: every robot plus plant, sensor, recorder and a few tools.
+const MAX_PORTS: usize = MAX_ROBOTS + 8;
+
+/// A transport failure, naming what was being opened.
+#[derive(Debug, Error)]
+pub enum TransportError {
+    /// The run id cannot name files.
+    #[error("run id `{0}`: use 1 to 40 characters from A-Z, a-z, 0-9, '-' and '_'")]
+    BadRunId(String),
+    /// iceoryx2 refused.
+    #[error("{what}: {detail}")]
+    Iceoryx {
+        /// What was being done.
+        what: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The timer failed.
+    #[error("timerfd: {0}")]
+    Timer(#[from] nix::Error),
+}
+
+fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
+    let what = what.into();
+    move |e| TransportError::Iceoryx { what, detail: format!("{e:?}") }
+}
+
+/// A process in a run, for the ready handshake.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The plant.
+    Plant,
+    /// The obstacle sensor.
+    Sensor,
+    /// Robot r (0 the leader, i for f_i).
+    Robot(usize),
+}
+
+/// The event id a process announces itself with on `formation/ready`.
+pub fn ready_id(role: Role) -> EventId {
+    EventId::new(match role {
+        Role::Plant => 0,
+        Role::Sensor => 1,
+        Role::Robot(r) => 2 + r,
+    })
+}
+
+/// Checks a run id.
+pub fn check_run_id(run_id: &str) -> Result<(), TransportError> {
+    let ok = !run_id.is_empty()
+        && run_id.len() <= 40
+        && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+    if ok { Ok(()) } else { Err(TransportError::BadRunId(run_id.to_string())) }
+}
+
+/// A fresh run id: time and process id, so concurrent runs never share one.
+pub fn new_run_id() -> String {
+    let ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
+    format!("r{:x}-{:x}", ms, std::process::id())
+}
+
+/// The file-name prefix of a run's iceoryx2 resources.
+pub fn prefix(run_id: &str) -> String {
+    format!("iox2_fm_{run_id}_")
+}
+
+/// The directory of a run's iceoryx2 files.
+pub fn root_dir(run_id: &str) -> PathBuf {
+    PathBuf::from(RUN_ROOT).join(run_id)
+}
+
+/// The iceoryx2 configuration of a run: its own prefix and root path, so runs never meet.
+pub fn config(run_id: &str) -> Result<Config, TransportError> {
+    check_run_id(run_id)?;
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix(run_id).as_bytes()).map_err(iox("prefix"))?;
+    let root = format!("{}/", root_dir(run_id).display());
+    c.global.set_root_path(&Path::new(root.as_bytes()).map_err(iox("root path"))?);
+    Ok(c)
+}
+
+/// Every file a run has in the file system: under its root directory and in `/dev/shm`.
+pub fn namespace_files(run_id: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![root_dir(run_id)];
+    while let Some(d) = stack.pop() {
+        if let Ok(rd) = std::fs::read_dir(&d) {
+            for e in rd.flatten() {
+                let p = e.path();
+                if p.is_dir() { stack.push(p) } else { out.push(p) }
+            }
+        }
+    }
+    let pre = prefix(run_id);
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        out.extend(rd.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&pre)).map(|e| e.path()));
+    }
+    out
+}
+
+/// Removes everything a run left in the file system (after all its processes ended).
+/// Returns how many files were removed.
+pub fn remove_namespace(run_id: &str) -> std::io::Result<usize> {
+    check_run_id(run_id).map_err(std::io::Error::other)?;
+    let files = namespace_files(run_id);
+    let n = files.len();
+    for f in &files {
+        if f.starts_with("/dev/shm") {
+            let _ = std::fs::remove_file(f);
+        }
+    }
+    match std::fs::remove_dir_all(root_dir(run_id)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    Ok(n)
+}
+
+/// A node of a run.
+pub fn node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
+    let n = NodeName::new(name).map_err(iox(format!("node name {name}")))?;
+    NodeBuilder::new().name(&n).config(config).create::<Ipc>().map_err(iox(format!("create node {name}")))
+}
+
+/// The topics of a run and their QoS.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Topic {
+    /// `formation/measurement`.
+    Measurement,
+    /// `formation/truth`.
+    Truth,
+    /// `formation/scan`.
+    Scan,
+    /// `formation/leader`.
+    Leader,
+    /// `formation/leader-events`.
+    LeaderEvents,
+    /// `formation/command/<robot name>`.
+    Command(String),
+    /// `formation/record`.
+    Record,
+    /// `formation/progress`.
+    Progress,
+}
+
+impl Topic {
+    /// The service name.
+    pub fn name(&self) -> String {
+        match self {
+            Topic::Measurement => "formation/measurement".into(),
+            Topic::Truth => "formation/truth".into(),
+            Topic::Scan => "formation/scan".into(),
+            Topic::Leader => "formation/leader".into(),
+            Topic::LeaderEvents => "formation/leader-events".into(),
+            Topic::Command(r) => format!("formation/command/{r}"),
+            Topic::Record => "formation/record".into(),
+            Topic::Progress => "formation/progress".into(),
+        }
+    }
+
+    /// Subscriber buffer: the recorder's inputs are deep so a busy machine loses nothing.
+    fn buffer(&self) -> usize {
+        match self {
+            Topic::Record => RECORD_BUFFER,
+            Topic::LeaderEvents => 256,
+            _ => 4,
+        }
+    }
+}
+
+/// How many records the plant may be ahead of the recorder in lockstep.
+pub const RECORD_WINDOW: u64 = 256;
+const RECORD_BUFFER: usize = 2 * RECORD_WINDOW as usize;
+
+/// Opens (or creates) a publish-subscribe topic with the project's QoS: one publisher, history
+/// of one for late joiners, safe overflow on (SPEC §9), sized for [`MAX_ROBOTS`].
+pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
+    let name = topic.name();
+    let sn = ServiceName::new(&name).map_err(iox(format!("service name {name}")))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(MAX_PORTS)
+        .max_nodes(MAX_PORTS)
+        .history_size(1)
+        .subscriber_max_buffer_size(topic.buffer())
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(iox(format!("open {name}")))
+}
+
+/// Opens (or creates) the event service `name` with the project's QoS.
+pub fn open_event(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, TransportError> {
+    let sn = ServiceName::new(name).map_err(iox(format!("service name {name}")))?;
+    node.service_builder(&sn)
+        .event()
+        .max_notifiers(MAX_PORTS)
+        .max_listeners(MAX_PORTS)
+        .max_nodes(MAX_PORTS)
+        .event_id_max_value(EVENT_ID_MAX)
+        .open_or_create()
+        .map_err(iox(format!("open event {name}")))
+}
+
+/// The names of the events that are not a topic's own.
+pub mod events {
+    /// robots and recorder → plant.
+    pub const COMMANDS: &str = "formation/commands";
+    /// every process → launcher.
+    pub const READY: &str = "formation/ready";
+    /// launcher → plant.
+    pub const START: &str = "formation/start";
+}
+
+/// A publisher and the notifier of its topic's event.
+#[derive(Debug)]
+pub struct Outlet<T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    factory: publish_subscribe::PortFactory<Ipc, T, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+    name: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
+    /// Publishes to `topic` and notifies its event.
+    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
+        let name = topic.name();
+        let factory = open_topic::<T>(node, topic)?;
+        let publisher = factory.publisher_builder().create().map_err(iox(format!("publisher of {name}")))?;
+        let notifier =
+            open_event(node, &name)?.notifier_builder().create().map_err(iox(format!("notifier of {name}")))?;
+        Ok(Self { publisher, factory, notifier, name })
+    }
+
+    /// How many subscribers the topic has now.
+    pub fn subscribers(&self) -> usize {
+        use iceoryx2::prelude::PortFactory;
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// Sends `value` and wakes the subscribers.
+    pub fn send(&self, value: &T) -> Result<(), TransportError> {
+        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
+        s.write_payload(*value).send().map_err(iox(format!("send on {}", self.name)))?;
+        self.notifier.notify().map_err(iox(format!("notify {}", self.name)))?;
+        Ok(())
+    }
+
+    /// Sends without notifying.
+    pub fn send_quiet(&self, value: &T) -> Result<(), TransportError> {
+        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
+        s.write_payload(*value).send().map_err(iox(format!("send on {}", self.name)))?;
+        Ok(())
+    }
+}
+
+/// A subscriber and the listener of its topic's event.
+#[derive(Debug)]
+pub struct Inlet<T: Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    /// The listener to attach to a WaitSet.
+    pub listener: iceoryx2::port::listener::Listener<Ipc>,
+    name: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// Subscribes to `topic` and listens to its event.
+    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
+        let name = topic.name();
+        let subscriber = open_topic::<T>(node, topic)?
+            .subscriber_builder()
+            .create()
+            .map_err(iox(format!("subscriber of {name}")))?;
+        let listener =
+            open_event(node, &name)?.listener_builder().create().map_err(iox(format!("listener of {name}")))?;
+        Ok(Self { subscriber, listener, name })
+    }
+
+    /// Clears the listener's pending notifications.
+    pub fn drain_events(&self) -> Result<(), TransportError> {
+        self.listener.try_wait(|_| {}).map(|_| ()).map_err(iox(format!("listen on {}", self.name)))
+    }
+
+    /// Calls `f` with every sample waiting, oldest first.
+    pub fn for_each(&self, mut f: impl FnMut(&T)) -> Result<(), TransportError> {
+        while let Some(s) = self.subscriber.receive().map_err(iox(format!("receive on {}", self.name)))? {
+            f(s.payload());
+        }
+        Ok(())
+    }
+
+    /// Copies the newest waiting sample into `into`, if any; returns whether one came.
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
+        let mut got = false;
+        self.for_each(|p| {
+            *into = *p;
+            got = true;
+        })?;
+        Ok(got)
+    }
+}
+
+/// A notifier on one of the [`events`].
+pub fn notifier(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, TransportError> {
+    open_event(node, name)?.notifier_builder().create().map_err(iox(format!("notifier of {name}")))
+}
+
+/// A listener on one of the [`events`].
+pub fn listener(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::listener::Listener<Ipc>, TransportError> {
+    open_event(node, name)?.listener_builder().create().map_err(iox(format!("listener of {name}")))
+}
+
+/// A timerfd on CLOCK_MONOTONIC that a WaitSet can wait on (SPEC §9: `attach_interval` rounds
+/// to milliseconds; a timerfd does not).
+#[derive(Debug)]
+pub struct Timer {
+    fd: TimerFd,
+    descriptor: FileDescriptor,
+}
+
+impl FileDescriptorBased for Timer {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.descriptor
+    }
+}
+
+impl SynchronousMultiplexing for Timer {}
+
+impl Timer {
+    /// A disarmed timer.
+    pub fn new() -> Result<Self, TransportError> {
+        let fd = TimerFd::new(ClockId::CLOCK_MONOTONIC, TimerFlags::TFD_NONBLOCK | TimerFlags::TFD_CLOEXEC)?;
+        let descriptor =
+            FileDescriptor::non_owning_new(fd.as_fd().as_raw_fd()).ok_or(TransportError::Timer(nix::Error::EBADF))?;
+        Ok(Self { fd, descriptor })
+    }
+
+    /// Fires once at the absolute monotonic time `at` (ns).
+    pub fn fire_at(&self, at_ns: i64) -> Result<(), TransportError> {
+        let ts = TimeSpec::new(at_ns.div_euclid(1_000_000_000), at_ns.rem_euclid(1_000_000_000));
+        self.fd.set(Expiration::OneShot(ts), TimerSetTimeFlags::TFD_TIMER_ABSTIME)?;
+        Ok(())
+    }
+
+    /// Fires every `period`, the first time after one period.
+    pub fn every(&self, period: Duration) -> Result<(), TransportError> {
+        self.fd.set(Expiration::Interval(TimeSpec::from_duration(period)), TimerSetTimeFlags::empty())?;
+        Ok(())
+    }
+
+    /// Consumes the expirations (call after the WaitSet reports the timer).
+    pub fn ack(&self) {
+        let _ = self.fd.wait();
+    }
+}
+
+/// CLOCK_MONOTONIC now, in ns.
+pub fn now_ns() -> i64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map_or(0, |t| t.tv_sec() * 1_000_000_000 + t.tv_nsec())
+}
+
+/// A robot's command publisher (at most one per robot: [`open_topic`] sets
+/// `max_publishers(1)`) and its wake-up of the plant on `formation/commands`.
+#[derive(Debug)]
+pub struct CommandOutlet {
+    publisher: Publisher<Ipc, crate::messages::CommandWire, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+    id: EventId,
+    name: String,
+}
+
+impl CommandOutlet {
+    /// Opens robot `index`'s (`name`'s) command topic. Fails if another process already
+    /// publishes on it.
+    pub fn open(node: &Node<Ipc>, index: usize, name: &str) -> Result<Self, TransportError> {
+        let topic = Topic::Command(name.to_string());
+        let tn = topic.name();
+        let publisher = open_topic::<crate::messages::CommandWire>(node, &topic)?
+            .publisher_builder()
+            .create()
+            .map_err(iox(format!("publisher of {tn} (is another controller already driving {name}?)")))?;
+        let notifier = notifier(node, events::COMMANDS)?;
+        Ok(Self { publisher, notifier, id: EventId::new(index), name: tn })
+    }
+
+    /// Sends a command and wakes the plant.
+    pub fn send(&self, c: &crate::messages::CommandWire) -> Result<(), TransportError> {
+        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
+        s.write_payload(*c).send().map_err(iox(format!("send on {}", self.name)))?;
+        self.notifier.notify_with_custom_event_id(self.id).map_err(iox(format!("notify {}", events::COMMANDS)))?;
+        Ok(())
+    }
+}
+
+/// A subscriber to a robot's command topic (the plant's side).
+pub fn command_subscriber(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<Subscriber<Ipc, crate::messages::CommandWire, ()>, TransportError> {
+    let topic = Topic::Command(name.to_string());
+    let tn = topic.name();
+    open_topic::<crate::messages::CommandWire>(node, &topic)?
+        .subscriber_builder()
+        .create()
+        .map_err(iox(format!("subscriber of {tn}")))
+}
+
+/// Announces on `formation/ready` that `role`'s ports are all open.
+pub fn announce_ready(node: &Node<Ipc>, role: Role) -> Result<(), TransportError> {
+    notifier(node, events::READY)?
+        .notify_with_custom_event_id(ready_id(role))
+        .map_err(iox(format!("notify {}", events::READY)))?;
+    Ok(())
+}
+
+/// A WaitSet with the project's settings (SIGINT/SIGTERM end `wait_and_process`).
+pub fn waitset() -> Result<WaitSet<Ipc>, TransportError> {
+    WaitSetBuilder::new().create::<Ipc>().map_err(iox("create WaitSet"))
+}
+
+/// Maps an iceoryx2 error into a [`TransportError`] naming `what`.
+pub fn err<E: Debug>(what: &str) -> impl FnOnce(E) -> TransportError + '_ {
+    move |e| TransportError::Iceoryx { what: what.to_string(), detail: format!("{e:?}") }
+}
+
+/// The run's iceoryx2 configuration as an `iceoryx2.toml`, for the stock `iox2` tools: written
+/// to `<run dir>/config/iceoryx2.toml`, where `iox2` looks first when started in the run dir.
+pub fn config_toml(run_id: &str) -> Result<String, TransportError> {
+    let c = config(run_id)?;
+    toml::to_string(&c)
+        .map_err(|e| TransportError::Iceoryx { what: "encode iceoryx2.toml".into(), detail: e.to_string() })
+}

@@ -1,0 +1,181 @@
+//! `formation run`: the real processes over iceoryx2.
+
+use crate::util::{Launch, Scratch, formation, processes_with, text};
+use nix::sys::signal::Signal;
+use std::time::Duration;
+
+/// Runs `formation sim` of the same arguments and returns its trajectory.csv.
+fn sim_csv(dir: &Scratch, name: &str, set: &[&str]) -> Vec<u8> {
+    let out = dir.path().join(format!("sim-{name}"));
+    let mut args = vec!["sim", name, "--out", out.to_str().unwrap(), "--quiet"];
+    for s in set {
+        args.extend(["--set", s]);
+    }
+    let o = formation(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    std::fs::read(out.join("trajectory.csv")).unwrap()
+}
+
+fn run_args<'a>(name: &'a str, mode: &'a str, set: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![name, "--mode", mode, "--quiet"];
+    for s in set {
+        v.extend(["--set", *s]);
+    }
+    v
+}
+
+/// Asserts the run's namespace is gone and none of its processes are alive.
+fn assert_clean(l: &Launch) {
+    let id = l.run_id().expect("run id written");
+    assert!(
+        shared::transport::namespace_files(&id).is_empty(),
+        "files left: {:?}",
+        shared::transport::namespace_files(&id)
+    );
+    assert!(processes_with(&id).is_empty(), "processes left: {:?}", processes_with(&id));
+}
+
+fn lockstep_equals_sim(name: &str, set: &[&str]) {
+    let dir = Scratch::new(&format!("lockstep-{name}"));
+    let expected = sim_csv(&dir, name, set);
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&run_args(name, "lockstep", set), &out);
+    let o = l.wait(Duration::from_secs(300)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let got = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(
+        got == expected,
+        "{name}: lockstep trajectory.csv differs from sim ({} vs {} bytes)",
+        got.len(),
+        expected.len()
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["timing"]["mode"], "lockstep");
+    assert_eq!(summary["timing"]["lost_records"], 0);
+    assert_clean(&l);
+}
+
+#[test]
+fn lockstep_equals_sim_part1() {
+    lockstep_equals_sim("paper-part1", &[]);
+}
+
+#[test]
+fn lockstep_equals_sim_part2() {
+    lockstep_equals_sim("paper-part2", &["noise.enabled=true"]);
+}
+
+#[test]
+fn lockstep_equals_sim_part3() {
+    lockstep_equals_sim("paper-part3", &[]);
+}
+
+#[test]
+fn realtime_run_has_every_robot_at_every_tick_and_converges() {
+    let dir = Scratch::new("realtime");
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&run_args("paper-part1", "realtime", &["duration=8"]), &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3 * 801);
+    for (k, tick) in rows.chunks(3).enumerate() {
+        let names: Vec<&str> = tick.iter().map(|r| r[1]).collect();
+        assert_eq!(names, ["leader", "f1", "f2"], "tick {k}");
+        assert!(tick.iter().all(|r| r[0] == tick[0][0]), "tick {k}");
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["timing"]["mode"], "realtime");
+    assert_eq!(summary["timing"]["ticks"], 801);
+    assert!(summary["timing"]["period_jitter_us"]["p50"].is_number(), "{summary}");
+    for f in ["f1", "f2"] {
+        let d = summary["robots"][f]["final_deviation"].as_f64().unwrap();
+        assert!(d < 0.05, "{f} final deviation {d}: {summary}");
+    }
+    assert_clean(&l);
+}
+
+#[test]
+fn two_runs_at_once_each_equal_their_own_sim() {
+    let dir = Scratch::new("two");
+    let a_set = ["duration=6"];
+    let b_set = ["duration=6", "noise.enabled=true", "noise.seed=7"];
+    let ea = sim_csv(&dir, "paper-part3", &a_set);
+    let eb = sim_csv(&dir, "paper-part2", &b_set);
+    let (oa, ob) = (dir.path().join("a"), dir.path().join("b"));
+    let mut la = Launch::start(&run_args("paper-part3", "lockstep", &a_set), &oa);
+    let mut lb = Launch::start(&run_args("paper-part2", "lockstep", &b_set), &ob);
+    let ra = la.wait(Duration::from_secs(300)).clone();
+    let rb = lb.wait(Duration::from_secs(300)).clone();
+    assert!(ra.status.success(), "{}", text(&ra));
+    assert!(rb.status.success(), "{}", text(&rb));
+    assert_ne!(la.run_id(), lb.run_id());
+    assert!(std::fs::read(oa.join("trajectory.csv")).unwrap() == ea, "run a differs from its sim");
+    assert!(std::fs::read(ob.join("trajectory.csv")).unwrap() == eb, "run b differs from its sim");
+    assert_clean(&la);
+    assert_clean(&lb);
+}
+
+fn interrupt(sig: Signal, whole_group: bool) {
+    let dir = Scratch::new("interrupt");
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&run_args("paper-part3", "realtime", &[]), &out);
+    // Wait until the run is under way: the flight log is growing.
+    let running = l.wait_for(Duration::from_secs(60), |l| {
+        std::fs::metadata(l.out.join("flight.log")).is_ok_and(|m| m.len() > 20_000)
+    });
+    assert!(running, "the run never got going");
+    let id = l.run_id().unwrap();
+    assert!(!shared::transport::namespace_files(&id).is_empty());
+    if whole_group {
+        l.signal(sig)
+    } else {
+        l.signal_launcher(sig)
+    }
+    let o = l.wait(Duration::from_secs(30)).clone();
+    assert!(!o.status.success(), "an interrupted run must not report success: {}", text(&o));
+    assert_ne!(o.status.code(), None, "the launcher must exit by itself, not be killed: {}", text(&o));
+    assert_clean(&l);
+    // What was recorded before the interruption is still there.
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(csv.lines().count() > 100, "{}", text(&o));
+}
+
+#[test]
+fn ctrl_c_stops_everything_and_leaves_nothing() {
+    interrupt(Signal::SIGINT, true);
+}
+
+#[test]
+fn sigterm_to_the_launcher_stops_everything_and_leaves_nothing() {
+    interrupt(Signal::SIGTERM, false);
+}
+
+#[test]
+fn a_child_that_crashes_at_start_fails_the_run_with_its_name() {
+    // A copy of the binaries where the follower dies at once.
+    let dir = Scratch::new("crash");
+    let bin = dir.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    for b in ["formation", "plant", "leader", "obstacle-sensor"] {
+        std::fs::copy(crate::util::bin(b), bin.join(b)).unwrap();
+    }
+    let fake = bin.join("follower");
+    std::fs::write(&fake, "#!/bin/sh\necho 'cannot start: simulated crash' >&2\nexit 3\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let out = dir.path().join("run");
+    let o = std::process::Command::new(bin.join("formation"))
+        .args(["run", "paper-part1", "--quiet", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let named = ["f1", "f2"].iter().any(|f| err.contains(&format!("{f} exited during start-up (exit status: 3)")));
+    assert!(named, "{}", text(&o));
+    assert!(err.contains("] cannot start: simulated crash"), "child output is prefixed: {}", text(&o));
+    let id = std::fs::read_to_string(out.join("run-id")).unwrap();
+    assert!(shared::transport::namespace_files(id.trim()).is_empty());
+    assert!(processes_with(id.trim()).is_empty());
+}
