@@ -100,7 +100,7 @@ fn realtime_run_has_every_robot_at_every_tick_and_converges() {
 fn two_runs_at_once_each_equal_their_own_sim() {
     let dir = Scratch::new("two");
     let a_set = ["duration=6"];
-    let b_set = ["duration=6", "noise.enabled=true", "noise.seed=7"];
+    let b_set = ["duration=16", "noise.enabled=true", "noise.seed=7"];
     let ea = sim_csv(&dir, "paper-part3", &a_set);
     let eb = sim_csv(&dir, "paper-part2", &b_set);
     let (oa, ob) = (dir.path().join("a"), dir.path().join("b"));
