@@ -133,6 +133,7 @@ impl From<ScenarioError> for BadInput {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    shared::process::quiet_iceoryx();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -49,10 +49,14 @@ pub struct Timing {
     pub ticks_per_second: f64,
     /// Wall time of the run (s).
     pub wall_time_s: f64,
+    /// CPU seconds (user + system) each process used, measured just before it was stopped.
+    pub cpu_seconds: std::collections::BTreeMap<String, f64>,
+    /// Their sum as a share of one core over the wall time (%).
+    pub cpu_percent_of_one_core: f64,
 }
 
 /// Timing of the run in `log`.
-pub fn timing(log: &LogContents, mode: TimingMode, period: f64, lost: u64) -> Timing {
+pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, f64)>) -> Timing {
     let names = log.header.as_ref().map(|h| h.robots.clone()).unwrap_or_default();
     let mut misses = vec![0u64; names.len()];
     let mut late = Vec::new();
@@ -83,8 +87,10 @@ pub fn timing(log: &LogContents, mode: TimingMode, period: f64, lost: u64) -> Ti
             _ => {}
         }
     }
-    let _ = period;
+    let total: f64 = cpu.iter().map(|(_, c)| c).sum();
     Timing {
+        cpu_percent_of_one_core: if wall > 0.0 { 100.0 * total / wall } else { 0.0 },
+        cpu_seconds: cpu.into_iter().collect(),
         mode,
         ticks,
         lost_records: lost,
@@ -103,6 +109,7 @@ pub fn write_run_outputs(
     dir: &Path,
     scenario: &Scenario,
     lost: u64,
+    cpu: Vec<(String, f64)>,
     quiet: bool,
 ) -> anyhow::Result<()> {
     let log = read_log(log_path).with_context(|| format!("reading {}", log_path.display()))?;
@@ -110,7 +117,7 @@ pub fn write_run_outputs(
         eprintln!("formation: warning: {} is damaged at byte {}: {}", log_path.display(), d.offset, d.reason);
     }
     let summary = export_csv(&log, dir).with_context(|| format!("writing results to {}", dir.display()))?;
-    let timing = timing(&log, scenario.timing.mode, scenario.period, lost);
+    let timing = timing(&log, scenario.timing.mode, lost, cpu);
     let mut json = serde_json::to_value(&summary).context("encoding summary")?;
     if let Some(run_id) = log.header.as_ref().map(|h| h.run_id.clone()) {
         json["run_id"] = run_id.into();
@@ -129,7 +136,7 @@ pub fn write_run_outputs(
         if let Some(j) = &timing.period_jitter_us {
             print!(", period jitter p50 {:.1} µs p99 {:.1} µs max {:.1} µs", j.p50, j.p99, j.max);
         }
-        println!();
+        println!(", CPU {:.1} % of one core", timing.cpu_percent_of_one_core);
         println!("wrote {}", dir.display());
     }
     Ok(())

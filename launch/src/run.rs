@@ -286,11 +286,16 @@ fn record_run(
     }
     rec.log.write(&LogRecord::End(EndRecord { ticks: rec.ticks, reason: reason.clone(), wall_time_s: wall }))?;
     rec.log.finish().with_context(|| format!("writing {}", log_path.display()))?;
+    let mut cpu = children.cpu_seconds();
+    if let Ok(u) = nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_SELF) {
+        let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+        cpu.push(("launcher".to_string(), secs(u.user_time()) + secs(u.system_time())));
+    }
     children.stop_all(Duration::from_secs(3));
     drop(children);
     let lost = rec.lost;
 
-    crate::report::write_run_outputs(&log_path, dir, scenario, lost, quiet)?;
+    crate::report::write_run_outputs(&log_path, dir, scenario, lost, cpu, quiet)?;
     if !completed {
         bail!("run {run_id} did not complete: {reason} (partial results in {})", dir.display());
     }

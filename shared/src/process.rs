@@ -29,6 +29,7 @@ impl RunArgs {
 
 /// Runs `f` and maps its result to the exit code, printing the error chain as `NAME: error: …`.
 pub fn main_with(name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
+    quiet_iceoryx();
     match f() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -36,4 +37,10 @@ pub fn main_with(name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> ExitCode
             if e.downcast_ref::<ScenarioError>().is_some() { ExitCode::from(2) } else { ExitCode::from(1) }
         }
     }
+}
+
+/// iceoryx2 logs warnings we do not act on (e.g. that no config file was loaded: every process
+/// builds its run's config in code); show only errors unless `IOX2_LOG_LEVEL` says otherwise.
+pub fn quiet_iceoryx() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
