@@ -1,6 +1,6 @@
 //! `formation run`: the real processes over iceoryx2.
 
-use crate::util::{Launch, Scratch, formation, processes_with, text};
+use crate::util::{Launch, Scratch, exclusive, formation, processes_with, text};
 use nix::sys::signal::Signal;
 use std::time::Duration;
 
@@ -36,6 +36,7 @@ fn assert_clean(l: &Launch) {
 }
 
 fn lockstep_equals_sim(name: &str, set: &[&str]) {
+    let _x = exclusive();
     let dir = Scratch::new(&format!("lockstep-{name}"));
     let expected = sim_csv(&dir, name, set);
     let out = dir.path().join("run");
@@ -72,6 +73,7 @@ fn lockstep_equals_sim_part3() {
 
 #[test]
 fn realtime_run_has_every_robot_at_every_tick_and_converges() {
+    let _x = exclusive();
     let dir = Scratch::new("realtime");
     let out = dir.path().join("run");
     let mut l = Launch::start(&run_args("paper-part1", "realtime", &["duration=8"]), &out);
@@ -98,6 +100,7 @@ fn realtime_run_has_every_robot_at_every_tick_and_converges() {
 
 #[test]
 fn two_runs_at_once_each_equal_their_own_sim() {
+    let _x = exclusive();
     let dir = Scratch::new("two");
     let a_set = ["duration=6"];
     let b_set = ["duration=16", "noise.enabled=true", "noise.seed=7"];
@@ -118,6 +121,7 @@ fn two_runs_at_once_each_equal_their_own_sim() {
 }
 
 fn interrupt(sig: Signal, whole_group: bool) {
+    let _x = exclusive();
     let dir = Scratch::new("interrupt");
     let out = dir.path().join("run");
     let mut l = Launch::start(&run_args("paper-part3", "realtime", &[]), &out);
@@ -154,6 +158,7 @@ fn sigterm_to_the_launcher_stops_everything_and_leaves_nothing() {
 
 #[test]
 fn a_child_that_crashes_at_start_fails_the_run_with_its_name() {
+    let _x = exclusive();
     // A copy of the binaries where the follower dies at once.
     let dir = Scratch::new("crash");
     let bin = dir.path().join("bin");

@@ -185,3 +185,10 @@ impl Drop for Launch {
         }
     }
 }
+
+/// Multi-process runs take both cores (lockstep runs as fast as it can): tests that run the
+/// system hold this so a realtime run is never starved by another test's lockstep run.
+pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}

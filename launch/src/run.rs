@@ -40,6 +40,8 @@ pub struct RunOutcome {
 /// The launcher's view of the run while it records.
 struct Recorder {
     log: LogWriter,
+    /// Reused for every tick, so recording does not allocate.
+    frame: Option<TickFrame>,
     pending: BTreeMap<u64, Vec<LogRecord>>,
     ticks: u64,
     last_tick: Option<u64>,
@@ -56,16 +58,29 @@ impl Recorder {
             self.lost += rec.tick - last - 1;
         }
         let n = (rec.robots as usize).min(MAX_ROBOTS);
-        let rows = rec.rows[..n]
-            .iter()
-            .map(|r| {
-                let c = &r.command;
-                RowRecord { truth: r.truth, estimate: c.estimate, desired: c.desired, command: c.u, l: c.l, phi: c.phi }
-            })
-            .collect();
-        let missed = (0..n).filter(|&r| rec.missed[r] != 0).map(|r| r as u16).collect();
-        let period_error_ns = (rec.flags & Record::HAS_PERIOD_ERROR != 0).then_some(rec.period_error_ns);
-        self.log.write(&LogRecord::Tick(TickFrame { tick: rec.tick, t, rows, missed, period_error_ns }))?;
+        let mut f = self.frame.take().unwrap_or(TickFrame {
+            tick: 0,
+            t: 0.0,
+            rows: Vec::with_capacity(n),
+            missed: Vec::new(),
+            period_error_ns: None,
+        });
+        f.tick = rec.tick;
+        f.t = t;
+        f.rows.clear();
+        f.rows.extend(rec.rows[..n].iter().map(|r| {
+            let c = &r.command;
+            RowRecord { truth: r.truth, estimate: c.estimate, desired: c.desired, command: c.u, l: c.l, phi: c.phi }
+        }));
+        f.missed.clear();
+        f.missed.extend((0..n).filter(|&r| rec.missed[r] != 0).map(|r| r as u16));
+        f.period_error_ns = (rec.flags & Record::HAS_PERIOD_ERROR != 0).then_some(rec.period_error_ns);
+        let record = LogRecord::Tick(f);
+        let written = self.log.write(&record);
+        if let LogRecord::Tick(f) = record {
+            self.frame = Some(f);
+        }
+        written?;
         let later = self.pending.split_off(&(rec.tick + 1));
         for (_, recs) in std::mem::replace(&mut self.pending, later) {
             for r in recs {
@@ -207,7 +222,8 @@ fn record_run(
     };
     let log_path = dir.join("flight.log");
     let log = LogWriter::create(&log_path, &header).with_context(|| format!("creating {}", log_path.display()))?;
-    let mut rec = Recorder { log, pending: BTreeMap::new(), ticks: 0, last_tick: None, lost: 0, done: false };
+    let mut rec =
+        Recorder { log, frame: None, pending: BTreeMap::new(), ticks: 0, last_tick: None, lost: 0, done: false };
     let total = scenario.ticks() + 1;
     let show = !quiet && std::io::stderr().is_terminal();
     let started = Instant::now();

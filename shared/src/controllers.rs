@@ -96,6 +96,7 @@ pub struct LeaderController {
     last_u: Option<Command>,
     ioaa: Ioaa,
     times: TimeBase,
+    out: LeaderOutput,
 }
 
 /// Tick → time, as [`Scenario::time`].
@@ -135,6 +136,21 @@ impl LeaderController {
             last_u: None,
             ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
             times: TimeBase::new(scenario.period),
+            out: LeaderOutput {
+                msg: LeaderMsg {
+                    tick: 0,
+                    z: Pose::zeros(),
+                    estimate: Pose::zeros(),
+                    u: Command::zeros(),
+                    u_next: Command::zeros(),
+                    slots: Vec::with_capacity(scenario.followers.len()),
+                    mode: IoaaMode::default(),
+                },
+                reference: Vector2::zeros(),
+                events: Vec::new(),
+                correction: None,
+                gain_fallback: false,
+            },
         }
     }
 
@@ -151,8 +167,9 @@ impl LeaderController {
         &self.ioaa
     }
 
-    /// One tick: measurement Q_k of the leader and its obstacle scan in, message out.
-    pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading]) -> LeaderOutput {
+    /// One tick: measurement Q_k of the leader and its obstacle scan in, message out (reused
+    /// from tick to tick, so the loop does not allocate).
+    pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading]) -> &LeaderOutput {
         let t = self.period;
         if let Some(u) = self.last_u {
             self.ekf.predict(&u, t);
@@ -169,19 +186,18 @@ impl LeaderController {
         let base0 = self.base;
         let horizon =
             (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(k)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
-        let events = self
-            .ioaa
-            .step(k, &est, scan, &mut || {
-                let mut path = Vec::with_capacity(horizon as usize + 1);
-                let mut p = base0;
+        let events = self.ioaa.step(k, &est, scan, &mut || {
+            let mut path = Vec::with_capacity(horizon as usize + 1);
+            let mut p = base0;
+            path.push(p);
+            for j in 0..horizon {
+                p = step(&p, &plan.at(times.at(k + j)), t);
                 path.push(p);
-                for j in 0..horizon {
-                    p = step(&p, &plan.at(times.at(k + j)), t);
-                    path.push(p);
-                }
-                path
-            })
-            .to_vec();
+            }
+            path
+        });
+        self.out.events.clear();
+        self.out.events.extend_from_slice(events);
         let offsets: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
         let (reference, next_input) = if offsets.iter().all(|d| *d == 0.0) {
             (Reference { pose: base[0], input: plan.at(times.at(k)) }, plan.at(times.at(k + 1)))
@@ -210,21 +226,19 @@ impl LeaderController {
         let u = saturate(u, &self.limits);
         self.base = base[1];
         self.last_u = Some(u);
-        LeaderOutput {
-            msg: LeaderMsg {
-                tick: k,
-                z: *z,
-                estimate: est,
-                u,
-                u_next: next_input,
-                slots: self.ioaa.slots().to_vec(),
-                mode: self.ioaa.mode(),
-            },
-            reference: reference.pose.xy(),
-            events,
-            correction,
-            gain_fallback,
-        }
+        let o = &mut self.out;
+        o.msg.tick = k;
+        o.msg.z = *z;
+        o.msg.estimate = est;
+        o.msg.u = u;
+        o.msg.u_next = next_input;
+        o.msg.slots.clear();
+        o.msg.slots.extend_from_slice(self.ioaa.slots());
+        o.msg.mode = self.ioaa.mode();
+        o.reference = reference.pose.xy();
+        o.correction = correction;
+        o.gain_fallback = gain_fallback;
+        &self.out
     }
 }
 

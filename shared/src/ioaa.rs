@@ -304,7 +304,17 @@ pub struct Ioaa {
     detour: Ramp,
     detour_cause: Option<u16>,
     events: Vec<IoaaEvent>,
-    last_l_d: Option<f64>,
+    scratch: Scratch,
+}
+
+/// Buffers reused every tick, so the 100 Hz loop does not allocate.
+#[derive(Debug, Clone, PartialEq, Default)]
+struct Scratch {
+    seen: Vec<bool>,
+    pending: Vec<(u16, EventKind)>,
+    targets: Vec<Slot>,
+    left: Vec<(f64, Vector2<f64>)>,
+    right: Vec<(f64, Vector2<f64>)>,
 }
 
 impl Ioaa {
@@ -320,7 +330,7 @@ impl Ioaa {
             detour: Ramp { from: 0.0, to: 0.0, start: 0, len: 0 },
             detour_cause: None,
             events: Vec::new(),
-            last_l_d: None,
+            scratch: Scratch::default(),
         }
     }
 
@@ -373,8 +383,11 @@ impl Ioaa {
         let d = self.cfg.d_r + self.cfg.d_s;
         let rear = self.slots.iter().map(|s| s.slot().l * s.slot().phi.cos()).fold(0.0f64, f64::min);
         let mut path: Option<Vec<Pose>> = None;
-        let mut seen = vec![false; self.tracks.len()];
-        let mut pending: Vec<(u16, EventKind)> = Vec::new();
+        let mut sc = std::mem::take(&mut self.scratch);
+        let (seen, pending) = (&mut sc.seen, &mut sc.pending);
+        seen.clear();
+        seen.resize(self.tracks.len(), false);
+        pending.clear();
         for r in scan {
             let id = usize::from(r.id);
             if id >= self.tracks.len() {
@@ -409,28 +422,28 @@ impl Ioaa {
             }
         }
         // Passing is recorded with the latched values, then the track is closed.
-        let mut latched = Vec::with_capacity(pending.len());
-        for &(id, kind) in &pending {
+        for &(id, kind) in pending.iter() {
             if let Track::Active { y, part, .. } = self.tracks[usize::from(id)] {
-                latched.push((id, kind, part, y));
+                self.events.push(IoaaEvent { tick, obstacle: id, kind, part, y, l_d: None, decision: IoaaMode(0) });
                 if kind == EventKind::Passed {
                     self.tracks[usize::from(id)] = Track::Passed;
                 }
             }
         }
         self.update_detour(tick);
-        let (targets, mode, l_d) = self.decide();
+        let (mode, l_d) = self.decide(&mut sc);
         self.mode = mode;
-        self.last_l_d = l_d;
-        for (s, t) in self.slots.iter_mut().zip(&targets) {
+        for (s, t) in self.slots.iter_mut().zip(&sc.targets) {
             s.target = *t;
         }
+        self.scratch = sc;
         let (w, t) = (self.cfg.filter_omega, self.cfg.period);
         for s in &mut self.slots {
             *s = s.advanced(w, t);
         }
-        for (id, kind, part, y) in latched {
-            self.events.push(IoaaEvent { tick, obstacle: id, kind, part, y, l_d, decision: mode });
+        for e in &mut self.events {
+            e.l_d = l_d;
+            e.decision = mode;
         }
         &self.events
     }
@@ -460,7 +473,7 @@ impl Ioaa {
     }
 
     /// Steps 4-8 and Remark 2 on the active obstacles: the target slots and the decision.
-    fn decide(&self) -> (Vec<Slot>, IoaaMode, Option<f64>) {
+    fn decide(&self, sc: &mut Scratch) -> (IoaaMode, Option<f64>) {
         let cfg = &self.cfg;
         let d = cfg.d_r + cfg.d_s;
         let m = cfg.margin;
@@ -471,8 +484,11 @@ impl Ioaa {
         } else {
             0.0
         };
-        let mut left: Vec<(f64, Vector2<f64>)> = Vec::new();
-        let mut right: Vec<(f64, Vector2<f64>)> = Vec::new();
+        let (left, right, targets) = (&mut sc.left, &mut sc.right, &mut sc.targets);
+        left.clear();
+        right.clear();
+        targets.clear();
+        targets.extend_from_slice(&self.nominal);
         for t in &self.tracks {
             if let Track::Active { y, world, .. } = t {
                 let y_eff = y - shift;
@@ -483,7 +499,6 @@ impl Ioaa {
                 }
             }
         }
-        let mut targets = self.nominal.clone();
         let mut l_d = None;
         if !left.is_empty() && !right.is_empty() {
             // Step 4: the closest pair across the two sides.
@@ -502,7 +517,7 @@ impl Ioaa {
                     acc += self.nominal[i].l;
                     targets[i] = Slot { l: acc, phi: PI };
                 }
-                return (targets, IoaaMode(mode | IoaaMode::SINGLE_COLUMN), l_d);
+                return (IoaaMode(mode | IoaaMode::SINGLE_COLUMN), l_d);
             }
         }
         if let Some(y1) = left.iter().map(|(y, _)| *y).reduce(f64::min) {
@@ -529,12 +544,10 @@ impl Ioaa {
                 }
             }
         }
-        if mode & (IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT) != 0
-            && remark2(&mut targets, &self.nominal, cfg.d_s + m)
-        {
+        if mode & (IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT) != 0 && remark2(targets, &self.nominal, cfg.d_s + m) {
             mode |= IoaaMode::REMARK2;
         }
-        (targets, IoaaMode(mode), l_d)
+        (IoaaMode(mode), l_d)
     }
 }
 

@@ -20,6 +20,7 @@ pub struct Simulation {
     obstacles: Vec<Vector2<f64>>,
     k: u64,
     z: Vec<Pose>,
+    truth: Vec<Pose>,
     scan: Vec<ObstacleReading>,
     rows: Vec<Row>,
     commands: Vec<Command>,
@@ -35,7 +36,7 @@ pub struct Tick<'a> {
     /// One row per robot (leader, f1, …).
     pub rows: &'a [Row],
     /// The leader's output (message, events, correction).
-    pub leader: LeaderOutput,
+    pub leader: &'a LeaderOutput,
     /// Whether any follower fell back to the last good gain.
     pub follower_fallbacks: usize,
 }
@@ -52,6 +53,7 @@ impl Simulation {
             scenario: scenario.clone(),
             k: 0,
             z: Vec::with_capacity(n),
+            truth: Vec::with_capacity(n),
             scan: Vec::new(),
             rows: Vec::with_capacity(n),
             commands: Vec::with_capacity(n),
@@ -72,7 +74,9 @@ impl Simulation {
     pub fn step(&mut self) -> Tick<'_> {
         let k = self.k;
         self.plant.measure(&mut self.z);
-        let truth = self.plant.states().to_vec();
+        self.truth.clear();
+        self.truth.extend_from_slice(self.plant.states());
+        let truth = &self.truth;
         scan(&truth[0], &self.obstacles, self.scenario.ioaa.d_l, &mut self.scan);
         let lo = self.leader.step(k, &self.z[0], &self.scan);
         self.rows.clear();
