@@ -4,10 +4,10 @@
 use clap::Parser;
 use iceoryx2::prelude::*;
 use shared::controllers::FollowerController;
-use shared::messages::{CommandWire, LeaderState, Measurement};
+use shared::messages::{CommandWire, LeaderState, Measurement, Scan};
 use shared::model::Pose;
 use shared::process::{RunArgs, main_with};
-use shared::scenario::ScenarioError;
+use shared::scenario::{SafetyMode, ScenarioError};
 use shared::transport::{self, CommandOutlet, Inlet, Role, Topic, announce_ready};
 use std::process::ExitCode;
 
@@ -49,6 +49,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let node = transport::node(&config, &name)?;
     let measurement = Inlet::<Measurement>::open(&node, &Topic::Measurement)?;
     let leader = Inlet::<LeaderState>::open(&node, &Topic::Leader)?;
+    // The safety layer needs this robot's obstacle scan; in paper mode it is not used.
+    let filter = scenario.safety.mode == SafetyMode::Filter;
+    let scan = if filter { Some(Inlet::<Scan>::open(&node, &Topic::Scan)?) } else { None };
     let command = CommandOutlet::open(&node, args.slot, &name)?;
     announce_ready(&node, Role::Robot(args.slot))?;
 
@@ -57,6 +60,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let ws = transport::waitset()?;
     let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
     let _gl = ws.attach_notification(&leader.listener).map_err(transport::err("attach leader"))?;
+    let _gs = match &scan {
+        Some(s) => Some(ws.attach_notification(&s.listener).map_err(transport::err("attach scan"))?),
+        None => None,
+    };
+    let mut sc = Box::new(Scan::ZERO);
+    let mut have_s = !filter;
+    let mut readings = Vec::new();
+    let mut others = Vec::with_capacity(n);
     let mut m = Box::new(Measurement::ZERO);
     let mut l = Box::new(LeaderState::ZERO);
     let (mut have_m, mut have_l) = (false, false);
@@ -68,12 +79,29 @@ fn run(args: &Args) -> anyhow::Result<()> {
             leader.drain_events()?;
             have_m |= measurement.latest(&mut m)?;
             have_l |= leader.latest(&mut l)?;
-            if !(have_m && have_l && m.tick == l.tick && last.is_none_or(|t| m.tick > t)) {
+            if let Some(s) = &scan {
+                s.drain_events()?;
+                have_s |= s.latest(&mut sc)?;
+            }
+            let scan_ok = !filter || sc.tick == m.tick;
+            if !(have_m && have_l && have_s && scan_ok && m.tick == l.tick && last.is_none_or(|t| m.tick > t)) {
                 return Ok(());
             }
             let k = m.tick;
             last = Some(k);
-            let out = ctrl.step(&Pose::from(m.z[args.slot]), &l.view(index));
+            readings.clear();
+            if filter {
+                sc.get(args.slot, &mut readings);
+            }
+            others.clear();
+            others.extend(
+                m.z[..m.robots as usize]
+                    .iter()
+                    .enumerate()
+                    .filter(|(j, _)| *j != args.slot)
+                    .map(|(_, p)| nalgebra::Vector2::new(p[0], p[1])),
+            );
+            let out = ctrl.step(&Pose::from(m.z[args.slot]), &l.view(index), &readings, &others);
             command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
             Ok(())
         };

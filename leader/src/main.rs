@@ -54,6 +54,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut state = Box::new(LeaderState::ZERO);
     let mut ev = Box::new(LeaderEvents::ZERO);
     let mut readings = Vec::new();
+    let mut others = Vec::with_capacity(scenario.followers.len());
     let mut last: Option<u64> = None;
     let mut failure = None;
     ws.wait_and_process(|_| {
@@ -68,7 +69,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let k = m.tick;
             last = Some(k);
             s.get(0, &mut readings);
-            let out = ctrl.step(k, &Pose::from(m.z[0]), &readings);
+            others.clear();
+            others.extend(m.z[1..m.robots as usize].iter().map(|p| nalgebra::Vector2::new(p[0], p[1])));
+            let out = ctrl.step(k, &Pose::from(m.z[0]), &readings, &others);
             state.fill(&out.msg, [out.reference.x, out.reference.y], out.gain_fallback);
             state_out.send(&state)?;
             let e = &out.msg.estimate;

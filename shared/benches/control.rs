@@ -26,7 +26,7 @@ fn follower_step(c: &mut Criterion) {
     for k in 0..400 {
         let tick = sim.step();
         let z_l = tick.rows[0].truth;
-        let out = leader.step(k, &z_l, &[]);
+        let out = leader.step(k, &z_l, &[], &[]);
         msgs.push(out.msg.view(0));
         zs.push(tick.rows[1].truth);
     }
@@ -34,7 +34,7 @@ fn follower_step(c: &mut Criterion) {
         let mut f = FollowerController::new(&s, 0);
         let mut i = 0;
         b.iter(|| {
-            let out = f.step(black_box(&zs[i]), black_box(&msgs[i]));
+            let out = f.step(black_box(&zs[i]), black_box(&msgs[i]), &[], &[]);
             i = (i + 1) % msgs.len();
             if i == 0 {
                 f = FollowerController::new(&s, 0);

@@ -7,6 +7,7 @@ use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
 use crate::reference::{Reference, follower_reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
+use crate::safety::{Intervention, SafetyFilter, Surroundings};
 use crate::scenario::{Limits, Profile, Scenario};
 use crate::sensor::ObstacleReading;
 use nalgebra::{Matrix2x3, Vector2};
@@ -63,6 +64,8 @@ pub struct LeaderOutput {
     pub correction: Option<Correction>,
     /// Whether the Riccati solve failed and the last good gain was used.
     pub gain_fallback: bool,
+    /// What the safety layer did to the command.
+    pub safety: Intervention,
 }
 
 /// Saturates a command to the scenario's limits.
@@ -96,6 +99,7 @@ pub struct LeaderController {
     last_u: Option<Command>,
     ioaa: Ioaa,
     times: TimeBase,
+    safety: Option<SafetyFilter>,
     out: LeaderOutput,
 }
 
@@ -136,6 +140,7 @@ impl LeaderController {
             last_u: None,
             ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
             times: TimeBase::new(scenario.period),
+            safety: scenario.safety_filter(),
             out: LeaderOutput {
                 msg: LeaderMsg {
                     tick: 0,
@@ -150,6 +155,7 @@ impl LeaderController {
                 events: Vec::new(),
                 correction: None,
                 gain_fallback: false,
+                safety: Intervention::None,
             },
         }
     }
@@ -167,9 +173,10 @@ impl LeaderController {
         &self.ioaa
     }
 
-    /// One tick: measurement Q_k of the leader and its obstacle scan in, message out (reused
-    /// from tick to tick, so the loop does not allocate).
-    pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading]) -> &LeaderOutput {
+    /// One tick: measurement Q_k of the leader, its obstacle scan and the other robots'
+    /// measured positions in, message out (reused from tick to tick, so the loop does not
+    /// allocate).
+    pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading], others: &[Vector2<f64>]) -> &LeaderOutput {
         let t = self.period;
         if let Some(u) = self.last_u {
             self.ekf.predict(&u, t);
@@ -224,6 +231,10 @@ impl LeaderController {
             }
         }
         let u = saturate(u, &self.limits);
+        let (u, safety) = match &mut self.safety {
+            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            None => (u, Intervention::None),
+        };
         self.base = base[1];
         self.last_u = Some(u);
         let o = &mut self.out;
@@ -238,6 +249,7 @@ impl LeaderController {
         o.reference = reference.pose.xy();
         o.correction = correction;
         o.gain_fallback = gain_fallback;
+        o.safety = safety;
         &self.out
     }
 }
@@ -257,6 +269,8 @@ pub struct FollowerOutput {
     pub slot: crate::reference::Slot,
     /// Whether the Riccati solve failed and the last good gain was used.
     pub gain_fallback: bool,
+    /// What the safety layer did to the command.
+    pub safety: Intervention,
 }
 
 /// A follower: observers of itself and of the leader (eqs. (3)-(7)), the feasible reference
@@ -272,6 +286,7 @@ pub struct FollowerController {
     lqr: LqrSolver,
     last_u: Option<Command>,
     last_leader_u: Option<Command>,
+    safety: Option<SafetyFilter>,
 }
 
 impl FollowerController {
@@ -290,6 +305,7 @@ impl FollowerController {
             lqr: LqrSolver::new(h, n),
             last_u: None,
             last_leader_u: None,
+            safety: scenario.safety_filter(),
         }
     }
 
@@ -298,8 +314,15 @@ impl FollowerController {
         self.index
     }
 
-    /// One tick: its own measurement and the leader's message in, command out.
-    pub fn step(&mut self, z: &Pose, leader: &LeaderView) -> FollowerOutput {
+    /// One tick: its own measurement, the leader's message, its obstacle scan and the other
+    /// robots' measured positions in, command out.
+    pub fn step(
+        &mut self,
+        z: &Pose,
+        leader: &LeaderView,
+        scan: &[ObstacleReading],
+        others: &[Vector2<f64>],
+    ) -> FollowerOutput {
         let t = self.period;
         if let Some(u) = self.last_u {
             self.own.predict(&u, t);
@@ -322,6 +345,10 @@ impl FollowerController {
         };
         let (u, gain_fallback) = track(&mut self.lqr, &self.own.s, &reference, t);
         let u = saturate(u, &self.limits);
+        let (u, safety) = match &mut self.safety {
+            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            None => (u, Intervention::None),
+        };
         self.last_u = Some(u);
         self.last_leader_u = Some(leader.u);
         FollowerOutput {
@@ -331,6 +358,7 @@ impl FollowerController {
             desired: reference.pose.xy(),
             slot: s0.slot(),
             gain_fallback,
+            safety,
         }
     }
 }

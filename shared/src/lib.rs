@@ -20,6 +20,7 @@
 //! - [`scenario`]: scenario files, validation, `--set`, the embedded scenarios.
 //! - [`sim`]: the in-process simulator.
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
+//! - [`safety`]: the safety layer that guarantees d_s (SPEC §6).
 //! - [`codec`]: the one module that knows bincode.
 //! - [`flightlog`]: the flight log of multi-process runs.
 //! - [`messages`]: the `#[repr(C)]` payloads that cross processes.
@@ -41,6 +42,7 @@ pub mod process;
 pub mod record;
 pub mod reference;
 pub mod riccati;
+pub mod safety;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;

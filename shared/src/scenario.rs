@@ -165,12 +165,42 @@ pub struct Follower {
 }
 
 /// `[safety]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Safety {
     /// The safety mode.
     #[serde(default)]
     pub mode: SafetyMode,
+    /// `filter` mode: α (1/s), how fast the distance margin may shrink (γ = α T).
+    #[serde(default = "default_decay")]
+    pub decay: f64,
+    /// `filter` mode: look-ahead distance of the steering condition (m).
+    #[serde(default = "default_lookahead")]
+    pub lookahead: f64,
+    /// `filter` mode: other robots within this distance are considered (m).
+    #[serde(default = "default_robot_range")]
+    pub robot_range: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self {
+            mode: SafetyMode::default(),
+            decay: default_decay(),
+            lookahead: default_lookahead(),
+            robot_range: default_robot_range(),
+        }
+    }
+}
+
+fn default_decay() -> f64 {
+    20.0
+}
+fn default_lookahead() -> f64 {
+    0.3
+}
+fn default_robot_range() -> f64 {
+    4.0
 }
 
 /// How clearance is kept.
@@ -180,6 +210,8 @@ pub enum SafetyMode {
     /// IOAA only, as published.
     #[default]
     Paper,
+    /// IOAA plus the safety layer of [`crate::safety`] on every robot's command.
+    Filter,
 }
 
 /// `[timing]`.
@@ -550,6 +582,23 @@ impl Scenario {
         }
     }
 
+    /// The safety filter of one robot, if the mode has one.
+    pub fn safety_filter(&self) -> Option<crate::safety::SafetyFilter> {
+        (self.safety.mode == SafetyMode::Filter).then(|| {
+            crate::safety::SafetyFilter::new(
+                crate::safety::SafetyParams {
+                    decay: self.safety.decay,
+                    lookahead: self.safety.lookahead,
+                    robot_range: self.safety.robot_range,
+                },
+                self.ioaa.d_s,
+                self.period,
+                self.limits.v_max,
+                self.limits.omega_max,
+            )
+        })
+    }
+
     /// The IOAA parameters.
     pub fn ioaa_config(&self) -> crate::ioaa::IoaaConfig {
         crate::ioaa::IoaaConfig {
@@ -612,6 +661,15 @@ impl Scenario {
         all("gains.m", &self.gains.m, |p, v| positive(p, v, "a weight"))?;
         positive("limits.v_max", self.limits.v_max, "a speed limit")?;
         positive("limits.omega_max", self.limits.omega_max, "a turn-rate limit")?;
+        positive("safety.decay", self.safety.decay, "a decay rate")?;
+        if self.safety.decay * self.period > 1.0 {
+            return Err(format!(
+                "safety.decay = {}: decay × period must be at most 1 (period = {})",
+                self.safety.decay, self.period
+            ));
+        }
+        positive("safety.lookahead", self.safety.lookahead, "a distance")?;
+        positive("safety.robot_range", self.safety.robot_range, "a distance")?;
         positive("ioaa.d_s", self.ioaa.d_s, "a distance")?;
         positive("ioaa.d_r", self.ioaa.d_r, "a distance")?;
         positive("ioaa.d_l", self.ioaa.d_l, "a distance")?;

@@ -21,7 +21,8 @@ pub struct Simulation {
     k: u64,
     z: Vec<Pose>,
     truth: Vec<Pose>,
-    scan: Vec<ObstacleReading>,
+    scans: Vec<Vec<ObstacleReading>>,
+    others: Vec<Vector2<f64>>,
     rows: Vec<Row>,
     commands: Vec<Command>,
 }
@@ -54,7 +55,8 @@ impl Simulation {
             k: 0,
             z: Vec::with_capacity(n),
             truth: Vec::with_capacity(n),
-            scan: Vec::new(),
+            scans: vec![Vec::new(); n],
+            others: Vec::with_capacity(n),
             rows: Vec::with_capacity(n),
             commands: Vec::with_capacity(n),
         }
@@ -77,8 +79,18 @@ impl Simulation {
         self.truth.clear();
         self.truth.extend_from_slice(self.plant.states());
         let truth = &self.truth;
-        scan(&truth[0], &self.obstacles, self.scenario.ioaa.d_l, &mut self.scan);
-        let lo = self.leader.step(k, &self.z[0], &self.scan);
+        // Every robot's scan (the leader's for IOAA, each one's own for the safety layer).
+        for (s, out) in truth.iter().zip(&mut self.scans) {
+            scan(s, &self.obstacles, self.scenario.ioaa.d_l, out);
+        }
+        let z = &self.z;
+        let others = &mut self.others;
+        let others_of = |i: usize, out: &mut Vec<Vector2<f64>>| {
+            out.clear();
+            out.extend(z.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| p.xy()));
+        };
+        others_of(0, others);
+        let lo = self.leader.step(k, &z[0], &self.scans[0], others);
         self.rows.clear();
         self.commands.clear();
         self.rows.push(Row {
@@ -92,7 +104,8 @@ impl Simulation {
         self.commands.push(lo.msg.u);
         let mut fallbacks = 0;
         for (i, f) in self.followers.iter_mut().enumerate() {
-            let out = f.step(&self.z[i + 1], &lo.msg.view(i));
+            others_of(i + 1, others);
+            let out = f.step(&z[i + 1], &lo.msg.view(i), &self.scans[i + 1], others);
             fallbacks += usize::from(out.gain_fallback);
             self.rows.push(Row {
                 truth: truth[i + 1],
@@ -203,7 +216,8 @@ mod tests {
     }
 
     fn branch(name: &str, part: Part, flag: u8) {
-        let (s, _) = run(name, &[]);
+        // IOAA as published (the safety layer off).
+        let (s, _) = run(name, &["safety.mode=paper"]);
         let fired =
             s.ioaa_events.iter().any(|e| e.kind == EventKind::Detected && e.part == part && e.decision.has(flag));
         assert!(fired, "{name}: expected part {part:?} with {}: {:#?}", IoaaMode(flag), s.ioaa_events);
@@ -235,7 +249,7 @@ mod tests {
     #[test]
     fn branch_b3_adjusts_both() {
         branch("branch-b3", Part::Three, IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT);
-        let (s, _) = run("branch-b3", &[]);
+        let (s, _) = run("branch-b3", &["safety.mode=paper"]);
         assert!(
             s.ioaa_events.iter().any(
                 |e| e.l_d.is_some_and(|l| l >= 0.0) && e.decision.0 == IoaaMode::RAISE_LEFT | IoaaMode::LOWER_RIGHT
@@ -246,7 +260,7 @@ mod tests {
     #[test]
     fn branch_b4_single_column() {
         branch("branch-b4", Part::Three, IoaaMode::SINGLE_COLUMN);
-        let (s, _) = run("branch-b4", &[]);
+        let (s, _) = run("branch-b4", &["safety.mode=paper"]);
         assert!(s.ioaa_events.iter().any(|e| e.l_d.is_some_and(|l| l < 0.0)));
     }
 
@@ -258,6 +272,55 @@ mod tests {
     #[test]
     fn branch_b6_remark2() {
         branch("branch-b6", Part::Three, IoaaMode::REMARK2);
+    }
+
+    /// Minimum distance of any robot to any obstacle and between any two robots, recomputed
+    /// from trajectory.csv.
+    fn clearances(csv: &[u8], obstacles: &[(f64, f64)]) -> (f64, f64) {
+        let text = String::from_utf8_lossy(csv);
+        let mut by_t: std::collections::BTreeMap<String, Vec<(f64, f64)>> = Default::default();
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split(',').collect();
+            let p = (f[2].parse().unwrap_or(f64::NAN), f[3].parse().unwrap_or(f64::NAN));
+            by_t.entry(f[0].to_string()).or_default().push(p);
+        }
+        let (mut obs, mut rob) = (f64::INFINITY, f64::INFINITY);
+        for ps in by_t.values() {
+            for (i, p) in ps.iter().enumerate() {
+                for o in obstacles {
+                    obs = obs.min((p.0 - o.0).hypot(p.1 - o.1));
+                }
+                for q in &ps[i + 1..] {
+                    rob = rob.min((p.0 - q.0).hypot(p.1 - q.1));
+                }
+            }
+        }
+        (obs, rob)
+    }
+
+    #[test]
+    fn filter_keeps_d_s_in_the_paper_and_branch_scenarios() {
+        for name in ["paper-part3", "branch-b1", "branch-b2", "branch-b3", "branch-b4", "branch-b5", "branch-b6"] {
+            let scenario = Scenario::load(name, &[]).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(scenario.safety.mode, crate::scenario::SafetyMode::Filter, "{name}: filter is the default");
+            let obstacles: Vec<(f64, f64)> =
+                scenario.obstacles.iter().map(|o| (o.position[0], o.position[1])).collect();
+            let (_, csv) = run(name, &[]);
+            let (obs, rob) = clearances(&csv, &obstacles);
+            assert!(obs >= scenario.ioaa.d_s, "{name}: a robot came {obs:.4} m from an obstacle");
+            assert!(rob >= scenario.ioaa.d_s, "{name}: two robots came {rob:.4} m close");
+        }
+        // In paper mode part 3 is not safe (SPEC §6), so the check above can fail.
+        let (_, csv) = run("paper-part3", &["safety.mode=paper"]);
+        let (obs, _) = clearances(&csv, &[(5.1, 6.7), (11.5, 5.3)]);
+        assert!(obs < 0.6, "paper mode: f1 passes obstacle 1 inside d_s ({obs})");
+    }
+
+    #[test]
+    fn filter_changes_nothing_without_obstacles() {
+        let (_, filtered) = run("paper-part1", &["safety.mode=filter"]);
+        let (_, paper) = run("paper-part1", &["safety.mode=paper"]);
+        assert!(filtered == paper, "no obstacle within d_l: the commands must equal the unfiltered ones");
     }
 
     #[test]
