@@ -71,6 +71,43 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
     },
+    /// Run random obstacle fields along a scenario's path in-process on all cores, in the
+    /// paper's mode and with the safety layer, and report clearance and formation cost.
+    ///
+    /// A violation is a run where any robot came closer than d_s to an obstacle or to another
+    /// robot. Fields are drawn beside the leader's obstacle-free path (seeded, reproducible).
+    Sweep {
+        /// How obstacle fields are made (only `random`).
+        #[arg(long, value_enum, default_value = "random")]
+        obstacles: FieldKind,
+        /// Number of fields.
+        #[arg(long, default_value_t = 50)]
+        count: usize,
+        /// Seed of the field generator.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Run only this safety mode (default: both).
+        #[arg(long, value_enum)]
+        mode: Option<SweepMode>,
+        /// Base scenario: its robots, gains and path (its own obstacles are replaced).
+        #[arg(long, default_value = "paper-part1")]
+        scenario: String,
+        /// Obstacles per field.
+        #[arg(long, default_value_t = 3)]
+        per_field: usize,
+        /// Largest lateral offset of an obstacle from the leader's path (m).
+        #[arg(long, default_value_t = 2.5)]
+        spread: f64,
+        /// Override a field of the base scenario; repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Also write every run and the per-mode summary as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Print nothing but the table.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Run a scenario in this one process and write trajectory.csv and summary.json.
     ///
     /// Same scenario and seed give a byte-identical trajectory.csv.
@@ -93,6 +130,22 @@ enum Command {
         #[command(subcommand)]
         action: Option<ScenariosAction>,
     },
+}
+
+/// How `sweep` makes obstacle fields.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum FieldKind {
+    /// Uniformly beside the leader's path.
+    Random,
+}
+
+/// Safety mode of a sweep.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum SweepMode {
+    /// IOAA only, as published.
+    Paper,
+    /// IOAA plus the safety layer.
+    Filter,
 }
 
 /// Timing mode of `formation run`.
@@ -164,6 +217,55 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             })?;
             if !quiet {
                 println!("run {} complete: {}", outcome.run_id, outcome.dir.display());
+            }
+            Ok(())
+        }
+        Command::Sweep {
+            obstacles: FieldKind::Random,
+            count,
+            seed,
+            mode,
+            scenario,
+            per_field,
+            spread,
+            set,
+            json,
+            quiet,
+        } => {
+            let base = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
+            if count == 0 || per_field == 0 || per_field > shared::sensor::MAX_OBSTACLES {
+                return Err(BadInput(format!(
+                    "--count {count} --per-field {per_field}: need at least one field of 1 to {} obstacles",
+                    shared::sensor::MAX_OBSTACLES
+                ))
+                .into());
+            }
+            if !(spread.is_finite() && spread >= 0.0) {
+                return Err(BadInput(format!("--spread {spread}: must be a distance >= 0")).into());
+            }
+            use shared::scenario::SafetyMode;
+            let modes = match mode {
+                None => vec![SafetyMode::Paper, SafetyMode::Filter],
+                Some(SweepMode::Paper) => vec![SafetyMode::Paper],
+                Some(SweepMode::Filter) => vec![SafetyMode::Filter],
+            };
+            let cfg = shared::sweep::SweepConfig { base, count, seed, obstacles: per_field, spread, modes, threads: 0 };
+            let show = !quiet && std::io::stderr().is_terminal();
+            let report = shared::sweep::run_sweep(&cfg, &|done, total| {
+                if show {
+                    eprint!("\rsweep: {done}/{total} runs");
+                    if done == total {
+                        eprintln!();
+                    }
+                }
+            });
+            print!("{}", report.table());
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&report).context("encoding the sweep")?;
+                std::fs::write(&path, text + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+                if !quiet {
+                    println!("wrote {}", path.display());
+                }
             }
             Ok(())
         }

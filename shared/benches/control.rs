@@ -80,5 +80,28 @@ fn sim_tick(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, follower_step, riccati, sim_tick);
+fn safety(c: &mut Criterion) {
+    use shared::safety::{SafetyFilter, SafetyParams, Surroundings};
+    use shared::sensor::scan;
+    let obstacles = [nalgebra::Vector2::new(2.0, 0.3), nalgebra::Vector2::new(3.0, -2.0)];
+    let others = [nalgebra::Vector2::new(-1.0, 1.2), nalgebra::Vector2::new(-1.1, -1.3)];
+    let mut f = SafetyFilter::new(SafetyParams::default(), 0.6, 0.01, 5.0, 10.0);
+    let mut readings = Vec::new();
+    // Heading for an obstacle 0.8 m ahead at 1 m/s: the filter has to act.
+    let near = Pose::new(1.3, 0.1, 0.0);
+    scan(&near, &obstacles, 4.0, &mut readings);
+    let env = Surroundings { own: near, others: &others, scan: &readings };
+    c.bench_function("safety filter, intervening (2 obstacles, 2 robots)", |b| {
+        b.iter(|| black_box(f.filter(black_box(Command::new(1.0, 0.0)), &env)))
+    });
+    let mut far_readings = Vec::new();
+    let far = Pose::new(-3.0, 0.0, 0.0);
+    scan(&far, &obstacles, 4.0, &mut far_readings);
+    let env_far = Surroundings { own: far, others: &others, scan: &far_readings };
+    c.bench_function("safety filter, nominal safe (pass-through)", |b| {
+        b.iter(|| black_box(f.filter(black_box(Command::new(1.0, 0.0)), &env_far)))
+    });
+}
+
+criterion_group!(benches, follower_step, riccati, sim_tick, safety);
 criterion_main!(benches);

@@ -19,6 +19,7 @@
 //! - [`plant`]: true states and measurements.
 //! - [`scenario`]: scenario files, validation, `--set`, the embedded scenarios.
 //! - [`sim`]: the in-process simulator.
+//! - [`sweep`]: random obstacle fields in both safety modes, on all cores.
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
 //! - [`safety`]: the safety layer that guarantees d_s (SPEC §6).
 //! - [`codec`]: the one module that knows bincode.
@@ -46,4 +47,5 @@ pub mod safety;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;
+pub mod sweep;
 pub mod transport;

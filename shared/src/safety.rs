@@ -143,31 +143,37 @@ impl SafetyFilter {
         }
         let w = [1.0, a * a];
         let bounds = [self.v_max, self.omega_max];
-        let mut all: Vec<Half> = self.hard.iter().chain(&self.soft).copied().collect();
-        if let Some(u) = solve_qp(u0, w, bounds, &all) {
+        if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &self.soft) {
             return (Command::new(u[0], u[1]), Intervention::Adjusted);
         }
-        all.clear();
-        all.extend_from_slice(&self.hard);
-        if let Some(u) = solve_qp(u0, w, bounds, &all) {
+        if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &[]) {
             return (Command::new(u[0], u[1]), Intervention::Adjusted);
         }
         (Command::new(0.0, nominal.y.clamp(-self.omega_max, self.omega_max)), Intervention::Braked)
     }
 }
 
-/// min Σ w_i (u_i − u0_i)² s.t. every half-plane and |u_i| ≤ bounds_i, by active-set
-/// enumeration (at most two constraints are active at the optimum in two dimensions).
-fn solve_qp(u0: [f64; 2], w: [f64; 2], bounds: [f64; 2], cons: &[Half]) -> Option<[f64; 2]> {
-    let mut all: Vec<Half> = cons.to_vec();
-    for i in 0..2 {
-        let mut a = [0.0; 2];
-        a[i] = 1.0;
-        all.push(Half { a, b: -bounds[i] });
-        a[i] = -1.0;
-        all.push(Half { a, b: -bounds[i] });
-    }
-    let feasible = |u: [f64; 2]| all.iter().all(|c| c.holds(u));
+/// min Σ w_i (u_i − u0_i)² s.t. every half-plane of `a` and `b` and |u_i| ≤ bounds_i, by
+/// active-set enumeration (at most two constraints are active at the optimum in two
+/// dimensions). No allocation.
+fn solve_qp(u0: [f64; 2], w: [f64; 2], bounds: [f64; 2], a: &[Half], b: &[Half]) -> Option<[f64; 2]> {
+    let limits = [
+        Half { a: [1.0, 0.0], b: -bounds[0] },
+        Half { a: [-1.0, 0.0], b: -bounds[0] },
+        Half { a: [0.0, 1.0], b: -bounds[1] },
+        Half { a: [0.0, -1.0], b: -bounds[1] },
+    ];
+    let n = a.len() + b.len() + limits.len();
+    let get = |i: usize| -> Half {
+        if i < a.len() {
+            a[i]
+        } else if i < a.len() + b.len() {
+            b[i - a.len()]
+        } else {
+            limits[i - a.len() - b.len()]
+        }
+    };
+    let feasible = |u: [f64; 2]| (0..n).all(|i| get(i).holds(u));
     let cost = |u: [f64; 2]| w[0] * (u[0] - u0[0]).powi(2) + w[1] * (u[1] - u0[1]).powi(2);
     if feasible(u0) {
         return Some(u0);
@@ -182,7 +188,8 @@ fn solve_qp(u0: [f64; 2], w: [f64; 2], bounds: [f64; 2], cons: &[Half]) -> Optio
         }
     };
     // One active constraint: the weighted projection onto its line.
-    for c in &all {
+    for i in 0..n {
+        let c = get(i);
         let (a0, a1) = (c.a[0], c.a[1]);
         let denom = a0 * a0 / w[0] + a1 * a1 / w[1];
         if denom <= 0.0 {
@@ -192,9 +199,9 @@ fn solve_qp(u0: [f64; 2], w: [f64; 2], bounds: [f64; 2], cons: &[Half]) -> Optio
         consider([u0[0] + lam * a0 / w[0], u0[1] + lam * a1 / w[1]]);
     }
     // Two active constraints: their intersection.
-    for i in 0..all.len() {
-        for j in (i + 1)..all.len() {
-            let (p, q) = (all[i], all[j]);
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let (p, q) = (get(i), get(j));
             let det = p.a[0] * q.a[1] - p.a[1] * q.a[0];
             if det.abs() < 1e-15 {
                 continue;
