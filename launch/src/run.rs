@@ -63,6 +63,8 @@ impl Recorder {
             t: 0.0,
             rows: Vec::with_capacity(n),
             missed: Vec::new(),
+            lost: Vec::new(),
+            rejected: Vec::new(),
             period_error_ns: None,
         });
         f.tick = rec.tick;
@@ -72,8 +74,13 @@ impl Recorder {
             let c = &r.command;
             RowRecord { truth: r.truth, estimate: c.estimate, desired: c.desired, command: c.u, l: c.l, phi: c.phi }
         }));
+        let flagged = |flag: u8| (0..n).filter(move |&r| rec.status[r] & flag != 0).map(|r| r as u16);
         f.missed.clear();
-        f.missed.extend((0..n).filter(|&r| rec.missed[r] != 0).map(|r| r as u16));
+        f.missed.extend(flagged(Record::MISSED));
+        f.lost.clear();
+        f.lost.extend(flagged(Record::LOST));
+        f.rejected.clear();
+        f.rejected.extend(flagged(Record::REJECTED));
         f.period_error_ns = (rec.flags & Record::HAS_PERIOD_ERROR != 0).then_some(rec.period_error_ns);
         let record = LogRecord::Tick(f);
         let written = self.log.write(&record);

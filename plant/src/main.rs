@@ -9,11 +9,12 @@ use shared::messages::{CommandWire, MAX_ROBOTS, Measurement, Progress, Record, R
 use shared::model::{Command, Pose};
 use shared::plant::Plant;
 use shared::process::{RunArgs, main_with};
-use shared::scenario::{Scenario, TimingMode};
+use shared::scenario::{Limits, Scenario, TimingMode};
 use shared::transport::{
     self, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Timer, Topic, announce_ready, command_subscriber, events,
 };
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 /// The plant of a formation run.
 ///
@@ -39,8 +40,20 @@ fn main() -> ExitCode {
     main_with("plant", || run(&args))
 }
 
+/// Realtime: consecutive missed deadlines after which a robot counts as lost (50 ms at 100 Hz).
+const LOST_AFTER_MISSES: u32 = 5;
+/// Lockstep: how long the plant waits for a robot's command before it counts as lost.
+const LOCKSTEP_STALL: Duration = Duration::from_secs(1);
+/// How often the plant looks for dead processes.
+const NODE_SCAN: Duration = Duration::from_millis(20);
+
 struct Loop {
     plant: Plant,
+    limits: Limits,
+    names: Vec<String>,
+    lost: Vec<bool>,
+    misses: Vec<u32>,
+    waiting_since: Instant,
     mode: TimingMode,
     period_ns: i64,
     last_tick: u64,
@@ -63,6 +76,11 @@ impl Loop {
         let robots = s.followers.len() + 1;
         Self {
             plant: Plant::new(s),
+            limits: s.limits,
+            names: s.robot_names(),
+            lost: vec![false; robots],
+            misses: vec![0; robots],
+            waiting_since: Instant::now(),
             mode: s.timing.mode,
             period_ns: (s.period * 1e9).round() as i64,
             last_tick: s.ticks(),
@@ -109,8 +127,46 @@ impl Loop {
         Ok(())
     }
 
+    /// Lockstep: every robot that is not lost has sent its command of tick k.
     fn have_all(&self) -> bool {
-        self.latest.iter().all(|c| c.is_some_and(|c| c.tick == self.k))
+        self.latest.iter().zip(&self.lost).all(|(c, lost)| *lost || c.is_some_and(|c| c.tick == self.k))
+    }
+
+    /// Marks robot `r` lost (its commands are replaced by braking) and says so.
+    fn lose(&mut self, r: usize, why: &str) {
+        if !self.lost[r] {
+            self.lost[r] = true;
+            eprintln!("plant: {} lost at tick {} ({why}); braking it", self.names[r], self.k);
+        }
+    }
+
+    /// Dead processes among the robots (their nodes are cleaned up on the way).
+    fn scan_nodes(&mut self, config: &iceoryx2::config::Config) {
+        for name in transport::reap_dead_nodes(config) {
+            if let Some(r) = self.names.iter().position(|n| *n == name) {
+                self.lose(r, "process died");
+            }
+        }
+    }
+
+    /// Lockstep: a robot that has not answered for [`LOCKSTEP_STALL`] is lost (e.g. stopped).
+    fn check_stall(&mut self) {
+        if self.waiting_since.elapsed() < LOCKSTEP_STALL {
+            return;
+        }
+        for r in 0..self.robots {
+            if !self.lost[r] && !self.latest[r].is_some_and(|c| c.tick == self.k) {
+                self.lose(r, "no command for 1 s");
+            }
+        }
+    }
+
+    /// A command the plant accepts: finite and within the scenario's limits.
+    fn valid(&self, c: &CommandWire) -> bool {
+        let tol = 1.0 + 1e-9;
+        c.u.iter().all(|x| x.is_finite())
+            && c.u[0].abs() <= self.limits.v_max * tol
+            && c.u[1].abs() <= self.limits.omega_max * tol
     }
 
     fn window_open(&self) -> bool {
@@ -121,6 +177,38 @@ impl Loop {
     /// that missed), integrates to k+1.
     fn finish(&mut self, out: &Outlet<Record>, period_error_ns: Option<i64>) -> anyhow::Result<()> {
         let k = self.k;
+        let t = self.period_ns as f64 * 1e-9;
+        for r in 0..self.robots {
+            let fresh = self.latest[r].filter(|c| c.tick == k);
+            let mut status = 0u8;
+            match fresh {
+                Some(c) if self.valid(&c) => {
+                    if self.lost[r] {
+                        eprintln!("plant: {} is back at tick {k}", self.names[r]);
+                    }
+                    self.lost[r] = false;
+                    self.misses[r] = 0;
+                    self.applied[r] = c;
+                }
+                Some(_) => status |= Record::REJECTED | Record::MISSED,
+                None => {
+                    status |= Record::MISSED;
+                    self.misses[r] += 1;
+                    if self.mode == TimingMode::Realtime && self.misses[r] >= LOST_AFTER_MISSES {
+                        self.lose(r, "missed 5 deadlines");
+                    }
+                }
+            }
+            if self.lost[r] {
+                status |= Record::LOST;
+                // Brake to a stop within the deceleration limits: no teleport.
+                let a = &mut self.applied[r];
+                let toward_zero = |x: f64, step: f64| x.signum() * (x.abs() - step).max(0.0);
+                a.u = [toward_zero(a.u[0], self.limits.a_max * t), toward_zero(a.u[1], self.limits.alpha_max * t)];
+            }
+            self.record.status[r] = status;
+            self.commands[r] = self.applied[r].command();
+        }
         let rec = &mut *self.record;
         rec.tick = k;
         rec.robots = self.robots as u32;
@@ -129,18 +217,12 @@ impl Loop {
             rec.flags |= Record::HAS_PERIOD_ERROR;
             rec.period_error_ns = e;
         }
-        for r in 0..self.robots {
-            let fresh = self.latest[r].filter(|c| c.tick == k);
-            rec.missed[r] = u8::from(fresh.is_none());
-            if let Some(c) = fresh {
-                self.applied[r] = c;
-            }
-            let s = self.plant.states()[r];
+        for (r, s) in self.plant.states().iter().enumerate() {
             rec.rows[r] = RecordRow { truth: [s.x, s.y, s.z], command: self.applied[r] };
-            self.commands[r] = self.applied[r].command();
         }
         out.send(rec)?;
         self.plant.integrate(&self.commands);
+        self.waiting_since = Instant::now();
         if k >= self.last_tick {
             self.done = true;
         } else {
@@ -168,6 +250,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let commands = transport::listener(&node, events::COMMANDS)?;
     let start = transport::listener(&node, events::START)?;
     let timer = Timer::new()?;
+    let watchdog = Timer::new()?;
     announce_ready(&node, Role::Plant)?;
 
     let ws = transport::waitset()?;
@@ -192,6 +275,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
     let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
     let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let g_watch = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
+    watchdog.every(NODE_SCAN)?;
     lp.started_ns = transport::now_ns();
     lp.publish(&measurement, &truth)?;
     if lp.mode == TimingMode::Realtime {
@@ -207,6 +292,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
                 if id.has_event_from(&g_cmd) {
                     commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
+                }
+                if id.has_event_from(&g_watch) {
+                    watchdog.ack();
+                    lp.scan_nodes(&config);
+                    if lp.mode == TimingMode::Lockstep && !lp.done {
+                        lp.check_stall();
+                    }
                 }
                 if lp.done {
                     return Ok(());
@@ -252,6 +344,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
         return Err(e);
     }
     let _ = result;
-    drop((g_cmd, g_prog, g_timer));
+    drop((g_cmd, g_prog, g_timer, g_watch));
     Ok(())
 }

@@ -100,6 +100,10 @@ pub struct TickFrame {
     pub rows: Vec<RowRecord>,
     /// Indices (into rows) of robots whose command for this tick missed the deadline (held).
     pub missed: Vec<u16>,
+    /// Indices of robots the plant counts as lost (braking them).
+    pub lost: Vec<u16>,
+    /// Indices of robots whose command the plant rejected (non-finite or beyond the limits).
+    pub rejected: Vec<u16>,
     /// Realtime: the plant's wake-up error for this tick (ns); lockstep: none.
     pub period_error_ns: Option<i64>,
 }
@@ -586,6 +590,8 @@ mod tests {
                 t: tick.t,
                 rows: tick.rows.iter().map(RowRecord::from).collect(),
                 missed: Vec::new(),
+                lost: Vec::new(),
+                rejected: Vec::new(),
                 period_error_ns: None,
             };
             w.write(&LogRecord::Tick(frame)).unwrap();
@@ -681,6 +687,8 @@ mod tests {
                 t: tick.t,
                 rows: tick.rows.iter().map(RowRecord::from).collect(),
                 missed: vec![2],
+                lost: vec![2],
+                rejected: vec![],
                 period_error_ns: Some(-1500),
             }));
         }

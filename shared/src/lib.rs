@@ -13,6 +13,7 @@
 //! - [`mod@reference`]: formation slots and the feasible discrete follower reference.
 //! - [`control`]: gain control (eqs. (8)-(16)) and corrective control (eqs. (17)-(24)).
 //! - [`filter`]: the shape set-point filter.
+//! - [`faults`]: fault injection specs and the supervision policy.
 //! - [`ioaa`]: IOAA (Table 1, Steps 1-8, Remark 2) as a state machine.
 //! - [`sensor`]: obstacle-relative states, range-limited.
 //! - [`controllers`]: the leader's and a follower's per-tick controllers.
@@ -33,6 +34,7 @@ pub mod codec;
 pub mod control;
 pub mod controllers;
 pub mod ekf;
+pub mod faults;
 pub mod filter;
 pub mod flightlog;
 pub mod ioaa;

@@ -210,8 +210,8 @@ pub struct Record {
     pub flags: u32,
     /// Realtime: how late the plant woke for this tick (ns).
     pub period_error_ns: i64,
-    /// 1 for each robot whose command missed this tick's deadline (the last one was held).
-    pub missed: [u8; MAX_ROBOTS],
+    /// Per robot, [`Record::MISSED`] | [`Record::LOST`] | [`Record::REJECTED`] flags.
+    pub status: [u8; MAX_ROBOTS],
     /// The rows.
     pub rows: [RecordRow; MAX_ROBOTS],
 }
@@ -221,6 +221,12 @@ impl Record {
     pub const LAST: u32 = 1;
     /// Flag: `period_error_ns` is set.
     pub const HAS_PERIOD_ERROR: u32 = 2;
+    /// Status: the robot's command for this tick was not there (the last one was held).
+    pub const MISSED: u8 = 1;
+    /// Status: the robot is lost (its process died or stopped answering); it is being braked.
+    pub const LOST: u8 = 2;
+    /// Status: the robot's command was rejected (non-finite or beyond the limits).
+    pub const REJECTED: u8 = 4;
 }
 
 /// recorder → plant: the last tick written to the flight log (lockstep flow control).
@@ -437,7 +443,7 @@ impl Record {
         robots: 0,
         flags: 0,
         period_error_ns: 0,
-        missed: [0; MAX_ROBOTS],
+        status: [0; MAX_ROBOTS],
         rows: [RecordRow { truth: [0.0; 3], command: CommandWire::zero(0) }; MAX_ROBOTS],
     };
 }

@@ -337,12 +337,30 @@ pub struct Limits {
     /// |ω| ≤ omega_max (rad/s).
     #[serde(default = "default_omega_max")]
     pub omega_max: f64,
+    /// Deceleration the plant brakes a lost robot with (m/s²).
+    #[serde(default = "default_a_max")]
+    pub a_max: f64,
+    /// Angular deceleration the plant brakes a lost robot with (rad/s²).
+    #[serde(default = "default_alpha_max")]
+    pub alpha_max: f64,
 }
 
 impl Default for Limits {
     fn default() -> Self {
-        Self { v_max: default_v_max(), omega_max: default_omega_max() }
+        Self {
+            v_max: default_v_max(),
+            omega_max: default_omega_max(),
+            a_max: default_a_max(),
+            alpha_max: default_alpha_max(),
+        }
     }
+}
+
+fn default_a_max() -> f64 {
+    2.0
+}
+fn default_alpha_max() -> f64 {
+    10.0
 }
 
 fn default_v_max() -> f64 {
@@ -458,6 +476,9 @@ pub struct Scenario {
     /// `[[obstacles]]`.
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// `[supervision]`: restarts and injected faults of `formation run`.
+    #[serde(default)]
+    pub supervision: crate::faults::Supervision,
 }
 
 fn default_period() -> f64 {
@@ -661,6 +682,8 @@ impl Scenario {
         all("gains.m", &self.gains.m, |p, v| positive(p, v, "a weight"))?;
         positive("limits.v_max", self.limits.v_max, "a speed limit")?;
         positive("limits.omega_max", self.limits.omega_max, "a turn-rate limit")?;
+        positive("limits.a_max", self.limits.a_max, "a deceleration")?;
+        positive("limits.alpha_max", self.limits.alpha_max, "an angular deceleration")?;
         positive("safety.decay", self.safety.decay, "a decay rate")?;
         if self.safety.decay * self.period > 1.0 {
             return Err(format!(
@@ -720,6 +743,24 @@ impl Scenario {
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             all(&format!("obstacles[{i}].position"), &o.position, finite)?;
+        }
+        let names = self.robot_names();
+        for (i, spec) in self.supervision.inject.iter().enumerate() {
+            let f: crate::faults::Fault =
+                spec.parse().map_err(|e: String| format!("supervision.inject[{i}] = {spec:?}: {e}"))?;
+            let target = match &f {
+                crate::faults::Fault::Delay { target, .. } => Some(target.clone()),
+                crate::faults::Fault::Signal { target: crate::faults::FaultTarget::Named(n), .. } => Some(n.clone()),
+                _ => None,
+            };
+            if let Some(t) = target {
+                if t != "plant" && t != "sensor" && !names.contains(&t) {
+                    return Err(format!(
+                        "supervision.inject[{i}] = {spec:?}: no process `{t}` (plant, sensor, {})",
+                        names.join(", ")
+                    ));
+                }
+            }
         }
         Ok(())
     }

@@ -487,3 +487,19 @@ pub fn config_toml(run_id: &str) -> Result<String, TransportError> {
     toml::to_string(&c)
         .map_err(|e| TransportError::Iceoryx { what: "encode iceoryx2.toml".into(), detail: e.to_string() })
 }
+
+/// Finds the run's dead nodes (processes that died without cleaning up), removes their stale
+/// resources so their services can be reopened (SPEC §9), and returns their names.
+pub fn reap_dead_nodes(config: &Config) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let name = view.details().as_ref().map(|d| d.name().to_string()).unwrap_or_default();
+            let _ = view.try_remove_stale_resources();
+            dead.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}

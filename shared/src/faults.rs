@@ -1,0 +1,220 @@
+//! Fault injection specs (`--inject kill:f1@5s`) and the supervision policy of a scenario.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// What to do to a process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultAction {
+    /// SIGKILL: the process dies without cleaning up.
+    Kill,
+    /// SIGSTOP: the process hangs.
+    Stop,
+    /// SIGCONT: a stopped process goes on.
+    Cont,
+}
+
+/// Which process.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FaultTarget {
+    /// A named process: `plant`, `sensor`, `leader`, `f1`, ….
+    Named(String),
+    /// A follower drawn at random (seeded by the scenario's noise seed) each time.
+    RandomFollower,
+}
+
+/// When.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FaultTime {
+    /// Once, at run time t (s).
+    At(f64),
+    /// Every period (s), from one period on.
+    Every(f64),
+}
+
+/// One injected fault: `ACTION:TARGET@TIME` (`kill:f1@5s`, `stop:leader@3s`,
+/// `kill:random-follower@every:2s`), or `delay:TARGET:DURATION` (`delay:f2:30ms`: that
+/// controller takes this much longer every tick).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Fault {
+    /// A signal at a time.
+    Signal {
+        /// What.
+        action: FaultAction,
+        /// To whom.
+        target: FaultTarget,
+        /// When.
+        time: FaultTime,
+    },
+    /// A slow controller.
+    Delay {
+        /// Which process.
+        target: String,
+        /// Extra time per tick (s).
+        seconds: f64,
+    },
+}
+
+/// Parses `5s`, `500ms`, `2.5` (seconds).
+pub fn parse_duration(s: &str) -> Result<f64, String> {
+    let s = s.trim();
+    let (num, scale) = if let Some(n) = s.strip_suffix("ms") {
+        (n, 1e-3)
+    } else if let Some(n) = s.strip_suffix("us") {
+        (n, 1e-6)
+    } else if let Some(n) = s.strip_suffix('s') {
+        (n, 1.0)
+    } else {
+        (s, 1.0)
+    };
+    let v: f64 = num.trim().parse().map_err(|_| format!("`{s}` is not a duration (e.g. 5s, 300ms)"))?;
+    if !v.is_finite() || v < 0.0 {
+        return Err(format!("`{s}`: a duration must be finite and >= 0"));
+    }
+    Ok(v * scale)
+}
+
+impl std::str::FromStr for Fault {
+    type Err = String;
+    fn from_str(spec: &str) -> Result<Self, String> {
+        let bad = |why: &str| {
+            format!(
+                "--inject {spec}: {why} (examples: kill:f1@5s, stop:leader@3s, cont:leader@4s, kill:random-follower@every:2s, delay:f2:30ms, kill:plant@10s)"
+            )
+        };
+        let (action, rest) = spec.split_once(':').ok_or_else(|| bad("expected ACTION:TARGET@TIME"))?;
+        if action == "delay" {
+            let (target, d) = rest.split_once(':').ok_or_else(|| bad("expected delay:TARGET:DURATION"))?;
+            let seconds = parse_duration(d).map_err(|e| bad(&e))?;
+            return Ok(Fault::Delay { target: target.to_string(), seconds });
+        }
+        let action = match action {
+            "kill" => FaultAction::Kill,
+            "stop" => FaultAction::Stop,
+            "cont" => FaultAction::Cont,
+            other => return Err(bad(&format!("unknown action `{other}`"))),
+        };
+        let (target, when) = rest.split_once('@').ok_or_else(|| bad("expected TARGET@TIME"))?;
+        let target = match target {
+            "random-follower" => FaultTarget::RandomFollower,
+            "" => return Err(bad("no target")),
+            t => FaultTarget::Named(t.to_string()),
+        };
+        let time = match when.strip_prefix("every:") {
+            Some(p) => {
+                let p = parse_duration(p).map_err(|e| bad(&e))?;
+                if p <= 0.0 {
+                    return Err(bad("a period must be > 0"));
+                }
+                FaultTime::Every(p)
+            }
+            None => FaultTime::At(parse_duration(when).map_err(|e| bad(&e))?),
+        };
+        Ok(Fault::Signal { action, target, time })
+    }
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Fault::Delay { target, seconds } => write!(f, "delay:{target}:{}ms", seconds * 1e3),
+            Fault::Signal { action, target, time } => {
+                let a = match action {
+                    FaultAction::Kill => "kill",
+                    FaultAction::Stop => "stop",
+                    FaultAction::Cont => "cont",
+                };
+                let t = match target {
+                    FaultTarget::Named(n) => n.as_str(),
+                    FaultTarget::RandomFollower => "random-follower",
+                };
+                match time {
+                    FaultTime::At(s) => write!(f, "{a}:{t}@{s}s"),
+                    FaultTime::Every(s) => write!(f, "{a}:{t}@every:{s}s"),
+                }
+            }
+        }
+    }
+}
+
+/// `[supervision]`: what the launcher does when a process fails.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supervision {
+    /// `never` or `on-failure`.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts per process at most.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Wait before a restart (ms).
+    #[serde(default = "default_backoff_ms")]
+    pub backoff_ms: u64,
+    /// Faults to inject, as `--inject` specs.
+    #[serde(default)]
+    pub inject: Vec<String>,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Self {
+            restart: RestartPolicy::default(),
+            max_restarts: default_max_restarts(),
+            backoff_ms: default_backoff_ms(),
+            inject: Vec::new(),
+        }
+    }
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+fn default_backoff_ms() -> u64 {
+    200
+}
+
+/// Restart policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A failed process stays down.
+    #[default]
+    Never,
+    /// A failed process is started again (up to `max_restarts`, after `backoff_ms`).
+    OnFailure,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_issue_examples() {
+        for s in [
+            "kill:f1@5s",
+            "stop:leader@3s",
+            "cont:leader@4s",
+            "kill:random-follower@every:2s",
+            "delay:f2:30ms",
+            "kill:plant@10s",
+        ] {
+            let f: Fault = s.parse().unwrap_or_else(|e| panic!("{e}"));
+            let again: Fault = f.to_string().parse().unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(f, again, "{s}");
+        }
+        assert_eq!(
+            "kill:f1@5s".parse::<Fault>(),
+            Ok(Fault::Signal {
+                action: FaultAction::Kill,
+                target: FaultTarget::Named("f1".into()),
+                time: FaultTime::At(5.0)
+            })
+        );
+        assert_eq!("delay:f2:30ms".parse::<Fault>(), Ok(Fault::Delay { target: "f2".into(), seconds: 0.03 }));
+        assert!("explode:f1@1s".parse::<Fault>().unwrap_err().contains("unknown action"));
+        assert!("kill:f1".parse::<Fault>().is_err());
+        assert!("kill:f1@soon".parse::<Fault>().is_err());
+        assert!("kill:random-follower@every:0s".parse::<Fault>().is_err());
+    }
+}
