@@ -155,7 +155,7 @@ impl Loop {
             return;
         }
         for r in 0..self.robots {
-            if !self.lost[r] && !self.latest[r].is_some_and(|c| c.tick == self.k) {
+            if !self.lost[r] && self.latest[r].is_none_or(|c| c.tick != self.k) {
                 self.lose(r, "no command for 1 s");
             }
         }
