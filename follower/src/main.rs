@@ -7,9 +7,11 @@ use shared::controllers::FollowerController;
 use shared::messages::{CommandWire, LeaderState, Measurement, Scan};
 use shared::model::Pose;
 use shared::process::{RunArgs, main_with};
-use shared::scenario::{SafetyMode, ScenarioError};
+use shared::scenario::{SafetyMode, ScenarioError, TimingMode};
+use shared::transport::Timer;
 use shared::transport::{self, CommandOutlet, Inlet, Role, Topic, announce_ready};
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 /// One follower of a formation run.
 ///
@@ -27,7 +29,20 @@ struct Args {
     /// Which follower: 1 for f1, 2 for f2, … (the scenario's `[[followers]]` in order).
     #[arg(long, value_name = "N")]
     slot: usize,
+    /// Joining a run already under way (a restart): start the observers from the first
+    /// measurements instead of the scenario's initial estimates.
+    #[arg(long)]
+    resume: bool,
+    /// Fault injection: take this much longer for every tick (a slow controller).
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    delay_ms: f64,
 }
+
+/// Ticks without the leader's state, while measurements go on, after which the leader is lost.
+const LEADER_LOST_TICKS: u64 = 5;
+/// Lockstep: how long a measurement may wait for the leader's state of its tick (the plant
+/// gives up on a silent robot after the same time).
+const LEADER_LOST_WAIT: Duration = Duration::from_secs(1);
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -68,6 +83,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut have_s = !filter;
     let mut readings = Vec::new();
     let mut others = Vec::with_capacity(n);
+    let watchdog = Timer::new()?;
+    watchdog.every(Duration::from_millis(10))?;
+    let _gw = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
+    let mut resume = args.resume;
+    let mut leader_lost = false;
+    let mut waiting: Option<(u64, Instant)> = None;
+    let limits = scenario.limits;
+    let delay = Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3);
     let mut m = Box::new(Measurement::ZERO);
     let mut l = Box::new(LeaderState::ZERO);
     let (mut have_m, mut have_l) = (false, false);
@@ -75,6 +98,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut failure = None;
     ws.wait_and_process(|_| {
         let mut step = || -> anyhow::Result<()> {
+            watchdog.ack();
             measurement.drain_events()?;
             leader.drain_events()?;
             have_m |= measurement.latest(&mut m)?;
@@ -84,25 +108,67 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 have_s |= s.latest(&mut sc)?;
             }
             let scan_ok = !filter || sc.tick == m.tick;
-            if !(have_m && have_l && have_s && scan_ok && m.tick == l.tick && last.is_none_or(|t| m.tick > t)) {
+            if !(have_m && have_s && scan_ok && last.is_none_or(|t| m.tick > t)) {
                 return Ok(());
             }
             let k = m.tick;
-            last = Some(k);
-            readings.clear();
-            if filter {
-                sc.get(args.slot, &mut readings);
+            let fill = |readings: &mut Vec<_>, others: &mut Vec<nalgebra::Vector2<f64>>| {
+                readings.clear();
+                if filter {
+                    sc.get(args.slot, readings);
+                }
+                others.clear();
+                others.extend(
+                    m.z[..m.robots as usize]
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| *j != args.slot)
+                        .map(|(_, p)| nalgebra::Vector2::new(p[0], p[1])),
+                );
+            };
+            let z = Pose::from(m.z[args.slot]);
+            if have_l && l.tick == k {
+                // The leader's state of this tick is here: normal control.
+                waiting = None;
+                if leader_lost {
+                    eprintln!("{name}: the leader is back at tick {k}");
+                    leader_lost = false;
+                    ctrl.resume_leader(&Pose::from(l.z));
+                }
+                if resume {
+                    ctrl.resume(&z, &Pose::from(l.z));
+                    resume = false;
+                }
+                last = Some(k);
+                fill(&mut readings, &mut others);
+                let out = ctrl.step(&z, &l.view(index), &readings, &others);
+                std::thread::sleep(delay);
+                command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
+                return Ok(());
             }
-            others.clear();
-            others.extend(
-                m.z[..m.robots as usize]
-                    .iter()
-                    .enumerate()
-                    .filter(|(j, _)| *j != args.slot)
-                    .map(|(_, p)| nalgebra::Vector2::new(p[0], p[1])),
-            );
-            let out = ctrl.step(&Pose::from(m.z[args.slot]), &l.view(index), &readings, &others);
-            command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
+            // No leader state for this tick (yet): is the leader lost?
+            let since = match waiting {
+                Some((t, at)) if t == k => at,
+                _ => {
+                    waiting = Some((k, Instant::now()));
+                    Instant::now()
+                }
+            };
+            let gap = if have_l { k.saturating_sub(l.tick) } else { k };
+            let lost = match scenario.timing.mode {
+                TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
+                TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
+            };
+            if !leader_lost && lost {
+                eprintln!("{name}: the leader is lost at tick {k}; coming to a safe stop");
+                leader_lost = true;
+            }
+            if leader_lost && !resume {
+                last = Some(k);
+                fill(&mut readings, &mut others);
+                let out = ctrl.brake(&z, limits.a_max, limits.alpha_max, &readings, &others);
+                command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
+            }
             Ok(())
         };
         match step() {

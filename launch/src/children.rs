@@ -86,6 +86,19 @@ impl Children {
         None
     }
 
+    /// Sends `sig` to the running process called `name`; returns whether there was one.
+    pub fn signal(&self, name: &str, sig: Signal) -> bool {
+        self.procs
+            .iter()
+            .filter(|p| p.status.is_none() && p.name == name)
+            .any(|p| i32::try_from(p.child.id()).is_ok_and(|pid| kill(Pid::from_raw(pid), sig).is_ok()))
+    }
+
+    /// Whether a process called `name` is running.
+    pub fn running(&self, name: &str) -> bool {
+        self.procs.iter().any(|p| p.status.is_none() && p.name == name)
+    }
+
     /// CPU time (user + system, seconds) each running child has used so far, from
     /// `/proc/<pid>/stat`.
     pub fn cpu_seconds(&self) -> Vec<(String, f64)> {

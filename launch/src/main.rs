@@ -50,6 +50,12 @@ enum Command {
         /// Override a scenario field; repeatable (see `sim --help`).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Inject a fault; repeatable: kill:f1@5s (SIGKILL), stop:leader@3s (SIGSTOP: a hung
+        /// process), cont:leader@4s (SIGCONT), kill:random-follower@every:2s,
+        /// delay:f2:30ms (a slow controller), kill:plant@10s. Added to the scenario's
+        /// `[supervision] inject`; `[supervision] restart = "on-failure"` restarts what died.
+        #[arg(long = "inject", value_name = "FAULT")]
+        inject: Vec<String>,
         /// Seconds every process has to connect before the run is abandoned.
         #[arg(long, default_value_t = 15.0, value_name = "S")]
         startup_timeout: f64,
@@ -198,8 +204,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scenario, mode, out, set, startup_timeout, quiet } => {
+        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet } => {
             let mut s = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
+            if !inject.is_empty() {
+                s.supervision.inject.extend(inject.iter().cloned());
+                s.revalidate(&format!("{scenario} with --inject {}", inject.join(" --inject ")))
+                    .map_err(BadInput::from)?;
+            }
             if let Some(m) = mode {
                 s.timing.mode = match m {
                     Mode::Lockstep => TimingMode::Lockstep,

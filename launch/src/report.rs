@@ -41,6 +41,10 @@ pub struct Timing {
     pub lost_records: u64,
     /// Deadline misses per robot (commands not there at the tick; the last one was held).
     pub deadline_misses: std::collections::BTreeMap<String, u64>,
+    /// Commands the plant rejected per robot (non-finite or beyond the limits).
+    pub rejected_commands: std::collections::BTreeMap<String, u64>,
+    /// Ticks each robot spent lost (braked by the plant).
+    pub lost_ticks: std::collections::BTreeMap<String, u64>,
     /// |actual tick period − T| in µs (realtime).
     pub period_jitter_us: Option<Percentiles>,
     /// How late the plant woke after each deadline, in µs (realtime).
@@ -59,6 +63,8 @@ pub struct Timing {
 pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, f64)>) -> Timing {
     let names = log.header.as_ref().map(|h| h.robots.clone()).unwrap_or_default();
     let mut misses = vec![0u64; names.len()];
+    let mut rejected = vec![0u64; names.len()];
+    let mut lost_ticks = vec![0u64; names.len()];
     let mut late = Vec::new();
     let mut jitter = Vec::new();
     let mut prev: Option<(u64, i64)> = None;
@@ -68,9 +74,13 @@ pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, 
         match r {
             LogRecord::Tick(t) => {
                 ticks += 1;
-                for &m in &t.missed {
-                    if let Some(c) = misses.get_mut(usize::from(m)) {
-                        *c += 1;
+                for (list, counts) in
+                    [(&t.missed, &mut misses), (&t.rejected, &mut rejected), (&t.lost, &mut lost_ticks)]
+                {
+                    for &m in list {
+                        if let Some(c) = counts.get_mut(usize::from(m)) {
+                            *c += 1;
+                        }
                     }
                 }
                 if let Some(e) = t.period_error_ns {
@@ -94,7 +104,9 @@ pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, 
         mode,
         ticks,
         lost_records: lost,
-        deadline_misses: names.into_iter().zip(misses).collect(),
+        deadline_misses: names.iter().cloned().zip(misses).collect(),
+        rejected_commands: names.iter().cloned().zip(rejected).collect(),
+        lost_ticks: names.into_iter().zip(lost_ticks).collect(),
         period_jitter_us: percentiles(&mut jitter),
         wakeup_latency_us: percentiles(&mut late),
         ticks_per_second: if wall > 0.0 { ticks as f64 / wall } else { 0.0 },
@@ -123,6 +135,8 @@ pub fn write_run_outputs(
         json["run_id"] = run_id.into();
     }
     json["timing"] = serde_json::to_value(&timing).context("encoding timing")?;
+    let faults = shared::flightlog::fault_summaries(&log);
+    json["faults"] = serde_json::to_value(&faults).context("encoding faults")?;
     let path = dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json).context("encoding summary")? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -137,6 +151,18 @@ pub fn write_run_outputs(
             print!(", period jitter p50 {:.1} µs p99 {:.1} µs max {:.1} µs", j.p50, j.p99, j.max);
         }
         println!(", CPU {:.1} % of one core", timing.cpu_percent_of_one_core);
+        for f in &faults {
+            let show = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2} s"));
+            println!(
+                "  fault: {} {} at {:.2} s, detected {}, restarted {}, back in formation {}",
+                f.robot,
+                f.kind,
+                f.at,
+                show(f.detected_at),
+                show(f.restarted_at),
+                show(f.back_in_formation_at)
+            );
+        }
         println!("wrote {}", dir.display());
     }
     Ok(())

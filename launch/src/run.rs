@@ -4,8 +4,11 @@ use crate::children::Children;
 use anyhow::{Context, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use nix::sys::signal::Signal;
+use shared::faults::{Fault, FaultAction, FaultTarget, FaultTime};
 use shared::flightlog::{
-    CorrectionRecord, EndRecord, FORMAT_VERSION, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
+    CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord,
+    TickFrame,
 };
 use shared::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
 use shared::scenario::Scenario;
@@ -115,6 +118,107 @@ impl Recorder {
     }
 }
 
+/// What the launcher does about faults: injects them, notices failed children, restarts them.
+struct Supervisor {
+    policy: shared::faults::Supervision,
+    injections: Vec<(Fault, f64)>,
+    restarts: std::collections::HashMap<String, u32>,
+    pending: Vec<(String, Instant)>,
+    rng: rand_chacha::ChaCha8Rng,
+    followers: Vec<String>,
+    log: Vec<FaultRecord>,
+}
+
+impl Supervisor {
+    fn new(scenario: &Scenario) -> anyhow::Result<Self> {
+        use rand::SeedableRng;
+        let mut injections = Vec::new();
+        for spec in &scenario.supervision.inject {
+            let f: Fault = spec.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+            let first = match &f {
+                Fault::Signal { time: FaultTime::At(t), .. } => *t,
+                Fault::Signal { time: FaultTime::Every(p), .. } => *p,
+                Fault::Delay { .. } => f64::INFINITY,
+            };
+            injections.push((f, first));
+        }
+        Ok(Self {
+            policy: scenario.supervision.clone(),
+            injections,
+            restarts: Default::default(),
+            pending: Vec::new(),
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(scenario.noise.seed ^ 0x5eed),
+            followers: scenario.robot_names().into_iter().skip(1).collect(),
+            log: Vec::new(),
+        })
+    }
+
+    /// Extra arguments a process starts with (a delay fault).
+    fn extra_args(&self, name: &str) -> Vec<String> {
+        self.injections
+            .iter()
+            .filter_map(|(f, _)| match f {
+                Fault::Delay { target, seconds } if target == name => {
+                    Some(vec!["--delay-ms".to_string(), (seconds * 1e3).to_string()])
+                }
+                _ => None,
+            })
+            .flatten()
+            .collect()
+    }
+
+    /// Fires the injections due at run time `t`.
+    fn inject(&mut self, t: f64, children: &Children) {
+        use rand::RngExt;
+        for i in 0..self.injections.len() {
+            let (f, due) = self.injections[i].clone();
+            let Fault::Signal { action, target, time } = f else { continue };
+            if t < due {
+                continue;
+            }
+            let name = match target {
+                FaultTarget::Named(n) => n,
+                FaultTarget::RandomFollower => {
+                    let alive: Vec<&String> = self.followers.iter().filter(|n| children.running(n)).collect();
+                    if alive.is_empty() { String::new() } else { alive[self.rng.random_range(0..alive.len())].clone() }
+                }
+            };
+            let (sig, kind) = match action {
+                FaultAction::Kill => (Signal::SIGKILL, "kill"),
+                FaultAction::Stop => (Signal::SIGSTOP, "stop"),
+                FaultAction::Cont => (Signal::SIGCONT, "cont"),
+            };
+            if !name.is_empty() && children.signal(&name, sig) {
+                eprintln!("formation: t = {t:.2} s: injected {kind} into {name}");
+                self.log.push(FaultRecord { robot: name, kind: kind.to_string(), at: t });
+            }
+            self.injections[i].1 = match time {
+                FaultTime::Every(p) => due + p,
+                FaultTime::At(_) => f64::INFINITY,
+            };
+        }
+    }
+
+    /// A child ended at run time `t`: note it and maybe schedule its restart.
+    fn exited(&mut self, name: &str, status: std::process::ExitStatus, t: f64) -> anyhow::Result<()> {
+        eprintln!("formation: t = {t:.2} s: {name} ended ({status})");
+        self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
+        if name == "plant" {
+            bail!("the plant ended at t = {t:.2} s ({status}); the run cannot go on without it");
+        }
+        let n = self.restarts.entry(name.to_string()).or_default();
+        let restartable = name != "leader";
+        if self.policy.restart == shared::faults::RestartPolicy::OnFailure
+            && restartable
+            && *n < self.policy.max_restarts
+        {
+            *n += 1;
+            self.pending.push((name.to_string(), Instant::now() + Duration::from_millis(self.policy.backoff_ms)));
+        }
+        Ok(())
+    }
+}
+
 /// Runs the scenario as processes; returns once every child is reaped and the namespace is gone.
 pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
     let scenario = opts.scenario;
@@ -161,6 +265,7 @@ fn record_run(
         v.extend_from_slice(extra);
         v
     };
+    let mut sup = Supervisor::new(scenario)?;
     let mut children = Children::default();
     let mut expected: Vec<(EventId, String)> = vec![(ready_id(Role::Plant), "plant".into())];
     expected.push((ready_id(Role::Sensor), "sensor".into()));
@@ -169,7 +274,9 @@ fn record_run(
     children.spawn("leader", "leader", &common(&[]))?;
     expected.push((ready_id(Role::Robot(0)), "leader".into()));
     for (i, name) in names.iter().enumerate().skip(1) {
-        children.spawn(name, "follower", &common(&["--slot".into(), i.to_string()]))?;
+        let mut extra = vec!["--slot".to_string(), i.to_string()];
+        extra.extend(sup.extra_args(name));
+        children.spawn(name, "follower", &common(&extra))?;
         expected.push((ready_id(Role::Robot(i)), name.clone()));
     }
 
@@ -235,7 +342,8 @@ fn record_run(
     let show = !quiet && std::io::stderr().is_terminal();
     let started = Instant::now();
     start.notify().map_err(transport::err("notify start"))?;
-    timer.every(Duration::from_millis(100))?;
+    timer.every(Duration::from_millis(10))?;
+    let mut last_progress = Instant::now();
 
     let g_rec = ws.attach_notification(&records.listener).map_err(transport::err("attach records"))?;
     let g_ev = ws.attach_notification(&leader_events.listener).map_err(transport::err("attach leader events"))?;
@@ -269,10 +377,36 @@ fn record_run(
                 }
                 if id.has_event_from(&g_timer) {
                     timer.ack();
-                    if let Some((name, st)) = children.exited() {
-                        bail!("{name} exited during the run ({st})");
+                    let now_t = rec.last_tick.map_or(0.0, |k| scenario.time(k));
+                    while let Some((name, st)) = children.exited() {
+                        sup.exited(&name, st, now_t)?;
                     }
-                    if show {
+                    sup.inject(now_t, &children);
+                    let due: Vec<String> = {
+                        let now = Instant::now();
+                        let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
+                        sup.pending = later;
+                        due.into_iter().map(|(n, _)| n).collect()
+                    };
+                    for name in due {
+                        // Its stale iceoryx2 resources go first, so it can open its services again.
+                        transport::reap_dead_nodes(&config);
+                        let (bin, mut extra) = match names.iter().position(|n| *n == name) {
+                            Some(i) if i > 0 => {
+                                ("follower", vec!["--slot".to_string(), i.to_string(), "--resume".into()])
+                            }
+                            _ => ("obstacle-sensor", Vec::new()),
+                        };
+                        extra.extend(sup.extra_args(&name));
+                        children.spawn(&name, bin, &common(&extra))?;
+                        eprintln!("formation: t = {now_t:.2} s: restarted {name}");
+                        sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
+                    }
+                    for f in sup.log.drain(..) {
+                        rec.log.write(&LogRecord::Fault(f))?;
+                    }
+                    if show && last_progress.elapsed() >= Duration::from_millis(100) {
+                        last_progress = Instant::now();
                         eprint!("\r{}: tick {}/{} ", scenario.name, rec.ticks, total);
                     }
                 }

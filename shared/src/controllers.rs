@@ -286,6 +286,7 @@ pub struct FollowerController {
     lqr: LqrSolver,
     last_u: Option<Command>,
     last_leader_u: Option<Command>,
+    last_out: Option<FollowerOutput>,
     safety: Option<SafetyFilter>,
 }
 
@@ -305,6 +306,7 @@ impl FollowerController {
             lqr: LqrSolver::new(h, n),
             last_u: None,
             last_leader_u: None,
+            last_out: None,
             safety: scenario.safety_filter(),
         }
     }
@@ -312,6 +314,55 @@ impl FollowerController {
     /// The follower's index (f1 is 0).
     pub fn index(&self) -> usize {
         self.index
+    }
+
+    /// A respawned follower: its own observer starts from this tick's measurement, its leader
+    /// observer from the leader's.
+    pub fn resume(&mut self, z: &Pose, leader_z: &Pose) {
+        self.own.restart(*z);
+        self.resume_leader(leader_z);
+        self.last_u = None;
+    }
+
+    /// The leader came back after being lost: its observer starts again from its measurement.
+    pub fn resume_leader(&mut self, leader_z: &Pose) {
+        self.leader.restart(*leader_z);
+        self.last_leader_u = None;
+    }
+
+    /// The leader is lost: keep observing itself and come to a safe stop, braking within
+    /// `a_max` and `alpha_max` (and through the safety layer, which keeps d_s from the others).
+    pub fn brake(
+        &mut self,
+        z: &Pose,
+        a_max: f64,
+        alpha_max: f64,
+        scan: &[ObstacleReading],
+        others: &[Vector2<f64>],
+    ) -> FollowerOutput {
+        let t = self.period;
+        let last = self.last_u.unwrap_or_else(Command::zeros);
+        self.own.predict(&last, t);
+        self.own.update(z);
+        let toward_zero = |x: f64, step: f64| x.signum() * (x.abs() - step).max(0.0);
+        let u = Command::new(toward_zero(last.x, a_max * t), toward_zero(last.y, alpha_max * t));
+        let (u, safety) = match &mut self.safety {
+            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            None => (u, Intervention::None),
+        };
+        self.last_u = Some(u);
+        let prev = self.last_out;
+        let out = FollowerOutput {
+            u,
+            estimate: self.own.s,
+            leader_estimate: self.leader.s,
+            desired: prev.map_or(self.own.s.xy(), |p| p.desired),
+            slot: prev.map_or(crate::reference::Slot { l: 0.0, phi: 0.0 }, |p| p.slot),
+            gain_fallback: false,
+            safety,
+        };
+        self.last_out = Some(out);
+        out
     }
 
     /// One tick: its own measurement, the leader's message, its obstacle scan and the other
@@ -351,7 +402,7 @@ impl FollowerController {
         };
         self.last_u = Some(u);
         self.last_leader_u = Some(leader.u);
-        FollowerOutput {
+        let out = FollowerOutput {
             u,
             estimate: self.own.s,
             leader_estimate: self.leader.s,
@@ -359,6 +410,8 @@ impl FollowerController {
             slot: s0.slot(),
             gain_fallback,
             safety,
-        }
+        };
+        self.last_out = Some(out);
+        out
     }
 }

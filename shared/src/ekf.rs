@@ -42,6 +42,12 @@ impl Ekf {
         Self { s: s0, p: noise.p0, noise }
     }
 
+    /// Starts over from `s0` with covariance P0 (a restarted observer).
+    pub fn restart(&mut self, s0: Pose) {
+        self.s = s0;
+        self.p = self.noise.p0;
+    }
+
     /// Time update, eqs. (3) and (5): ŝ_{k+1|k} = f(ŝ_{k|k}, u_k), P ← Â P Âᵀ + Q with
     /// Â_k = ∂f/∂s at (ŝ_{k|k}, u_k).
     pub fn predict(&mut self, u: &Command, t: f64) {

@@ -160,8 +160,87 @@ pub enum LogRecord {
     Ioaa(IoaaRecord),
     /// Corrective control.
     Correction(CorrectionRecord),
+    /// A fault: injected, or a process that failed, and what the supervisor did.
+    Fault(FaultRecord),
     /// Last.
     End(EndRecord),
+}
+
+/// A fault event as the launcher saw it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultRecord {
+    /// The process (`f1`, `leader`, `plant`, …).
+    pub robot: String,
+    /// `kill`, `stop`, `cont`, `exit` (it ended by itself), `restart`.
+    pub kind: String,
+    /// Run time (s) of the last tick recorded when it happened.
+    pub at: f64,
+}
+
+/// One fault in `summary.json → faults`: seconds of run time, null where it never happened.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultSummary {
+    /// The process.
+    pub robot: String,
+    /// What happened to it.
+    pub kind: String,
+    /// When.
+    pub at: f64,
+    /// When the plant first counted it lost.
+    pub detected_at: Option<f64>,
+    /// When it was started again.
+    pub restarted_at: Option<f64>,
+    /// When its formation deviation was back below 0.05 m after the restart (or after a
+    /// SIGCONT).
+    pub back_in_formation_at: Option<f64>,
+}
+
+/// The fault timeline of a log: each kill/stop/exit with its detection, restart and return.
+pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
+    let names = contents.header.as_ref().map(|h| h.robots.clone()).unwrap_or_default();
+    let mut out: Vec<FaultSummary> = Vec::new();
+    for r in &contents.records {
+        if let LogRecord::Fault(f) = r {
+            match f.kind.as_str() {
+                "restart" | "cont" => {
+                    if let Some(open) = out.iter_mut().rev().find(|o| o.robot == f.robot && o.restarted_at.is_none()) {
+                        open.restarted_at = Some(f.at);
+                    }
+                }
+                "exit" if out.iter().any(|o| o.robot == f.robot && o.restarted_at.is_none()) => {}
+                _ => out.push(FaultSummary {
+                    robot: f.robot.clone(),
+                    kind: f.kind.clone(),
+                    at: f.at,
+                    detected_at: None,
+                    restarted_at: None,
+                    back_in_formation_at: None,
+                }),
+            }
+        }
+    }
+    for o in &mut out {
+        let Some(idx) = names.iter().position(|n| *n == o.robot) else { continue };
+        for t in contents.ticks() {
+            if t.t < o.at {
+                continue;
+            }
+            if o.detected_at.is_none() && t.lost.contains(&(idx as u16)) {
+                o.detected_at = Some(t.t);
+            }
+            if let (Some(back), None) = (o.restarted_at, o.back_in_formation_at) {
+                if t.t >= back && !t.lost.contains(&(idx as u16)) {
+                    if let Some(row) = t.rows.get(idx) {
+                        let d = (row.truth[0] - row.desired[0]).hypot(row.truth[1] - row.desired[1]);
+                        if d < crate::record::SETTLE_THRESHOLD {
+                            o.back_in_formation_at = Some(t.t);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 impl From<&IoaaEvent> for IoaaRecord {
@@ -187,6 +266,7 @@ impl LogRecord {
             Self::Tick(_) => "Tick",
             Self::Ioaa(_) => "Ioaa",
             Self::Correction(_) => "Correction",
+            Self::Fault(_) => "Fault",
             Self::End(_) => "End",
         }
     }
@@ -462,7 +542,7 @@ fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary
             LogRecord::Correction(c) => {
                 metrics.add_correction(scenario.time(c.tick), Command::new(c.du[0], c.du[1]), &c.lambda);
             }
-            LogRecord::Header(_) | LogRecord::End(_) => {}
+            LogRecord::Header(_) | LogRecord::End(_) | LogRecord::Fault(_) => {}
         }
     }
     Ok(metrics.finish(contents.end().map_or(0.0, |e| e.wall_time_s)))
@@ -513,6 +593,7 @@ struct JsonLog<'a> {
     ticks: Vec<&'a TickFrame>,
     ioaa: Vec<&'a IoaaRecord>,
     corrections: Vec<&'a CorrectionRecord>,
+    faults: Vec<&'a FaultRecord>,
     end: Option<&'a EndRecord>,
     damage: Option<&'a LogDamage>,
 }
@@ -527,6 +608,7 @@ pub fn export_json(contents: &LogContents, path: impl AsRef<Path>) -> io::Result
         ticks: Vec::new(),
         ioaa: Vec::new(),
         corrections: Vec::new(),
+        faults: Vec::new(),
         end: contents.end(),
         damage: contents.damage.as_ref(),
     };
@@ -535,6 +617,7 @@ pub fn export_json(contents: &LogContents, path: impl AsRef<Path>) -> io::Result
             LogRecord::Tick(t) => doc.ticks.push(t),
             LogRecord::Ioaa(e) => doc.ioaa.push(e),
             LogRecord::Correction(c) => doc.corrections.push(c),
+            LogRecord::Fault(f) => doc.faults.push(f),
             LogRecord::Header(_) | LogRecord::End(_) => {}
         }
     }

@@ -550,6 +550,12 @@ impl Scenario {
         Ok(scenario)
     }
 
+    /// Checks the scenario again after a change made in code (e.g. faults added from the
+    /// command line), naming `origin` in the error.
+    pub fn revalidate(&self, origin: &str) -> Result<(), ScenarioError> {
+        self.validate().map_err(|detail| ScenarioError { origin: origin.to_string(), detail })
+    }
+
     /// The scenario as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
