@@ -96,7 +96,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let (mut have_m, mut have_l) = (false, false);
     let mut last: Option<u64> = None;
     let mut failure = None;
-    ws.wait_and_process(|_| {
+    transport::wait_and_process(&ws, |_| {
         let mut step = || -> anyhow::Result<()> {
             watchdog.ack();
             measurement.drain_events()?;
@@ -135,7 +135,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     leader_lost = false;
                     ctrl.resume_leader(&Pose::from(l.z));
                 }
-                if resume {
+                // A restarted follower, or one that missed ticks (stopped, or far too slow):
+                // its observers start again from this tick's measurements.
+                if resume || last.is_some_and(|t| k > t + 1) {
                     ctrl.resume(&z, &Pose::from(l.z));
                     resume = false;
                 }

@@ -288,31 +288,30 @@ fn record_run(
         timer.every(Duration::from_millis(20))?;
         let deadline = Instant::now() + startup_timeout;
         let mut failure: Option<String> = None;
-        let r = ws
-            .wait_and_process(|id| {
-                if id.has_event_from(&g_ready) {
-                    let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
+        let r = transport::wait_and_process(&ws, |id| {
+            if id.has_event_from(&g_ready) {
+                let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
+            }
+            if id.has_event_from(&g_timer) {
+                timer.ack();
+                if let Some((name, st)) = children.exited() {
+                    failure = Some(format!("{name} exited during start-up ({st})"));
+                } else if Instant::now() > deadline {
+                    let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
+                    failure = Some(format!(
+                        "{} did not come up within {:.1} s",
+                        missing.join(", "),
+                        startup_timeout.as_secs_f64()
+                    ));
                 }
-                if id.has_event_from(&g_timer) {
-                    timer.ack();
-                    if let Some((name, st)) = children.exited() {
-                        failure = Some(format!("{name} exited during start-up ({st})"));
-                    } else if Instant::now() > deadline {
-                        let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
-                        failure = Some(format!(
-                            "{} did not come up within {:.1} s",
-                            missing.join(", "),
-                            startup_timeout.as_secs_f64()
-                        ));
-                    }
-                }
-                if expected.is_empty() || failure.is_some() {
-                    CallbackProgression::Stop
-                } else {
-                    CallbackProgression::Continue
-                }
-            })
-            .map_err(transport::err("waiting for the processes"))?;
+            }
+            if expected.is_empty() || failure.is_some() {
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        })
+        .map_err(transport::err("waiting for the processes"))?;
         drop((g_ready, g_timer));
         if let Some(f) = failure {
             children.stop_all(Duration::from_secs(2));
@@ -350,78 +349,75 @@ fn record_run(
     let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
     let mut failure: Option<anyhow::Error> = None;
     let mut buf = Box::new(Record::ZERO);
-    let result = ws
-        .wait_and_process(|id| {
-            let mut step = || -> anyhow::Result<()> {
-                if id.has_event_from(&g_ev) {
-                    leader_events.drain_events()?;
-                    leader_events.for_each(|e| rec.on_events(e))?;
+    let result = transport::wait_and_process(&ws, |id| {
+        let mut step = || -> anyhow::Result<()> {
+            if id.has_event_from(&g_ev) {
+                leader_events.drain_events()?;
+                leader_events.for_each(|e| rec.on_events(e))?;
+            }
+            if id.has_event_from(&g_rec) {
+                records.drain_events()?;
+                let mut last = None;
+                let mut err = None;
+                records.for_each(|r| {
+                    *buf = *r;
+                    if err.is_none() {
+                        err = rec.on_record(&buf, scenario.time(buf.tick)).err();
+                    }
+                    last = Some(buf.tick);
+                })?;
+                if let Some(e) = err {
+                    return Err(e);
                 }
-                if id.has_event_from(&g_rec) {
-                    records.drain_events()?;
-                    let mut last = None;
-                    let mut err = None;
-                    records.for_each(|r| {
-                        *buf = *r;
-                        if err.is_none() {
-                            err = rec.on_record(&buf, scenario.time(buf.tick)).err();
-                        }
-                        last = Some(buf.tick);
-                    })?;
-                    if let Some(e) = err {
-                        return Err(e);
-                    }
-                    if let Some(t) = last {
-                        progress.send(&Progress { tick: t })?;
-                    }
-                }
-                if id.has_event_from(&g_timer) {
-                    timer.ack();
-                    let now_t = rec.last_tick.map_or(0.0, |k| scenario.time(k));
-                    while let Some((name, st)) = children.exited() {
-                        sup.exited(&name, st, now_t)?;
-                    }
-                    sup.inject(now_t, &children);
-                    let due: Vec<String> = {
-                        let now = Instant::now();
-                        let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
-                        sup.pending = later;
-                        due.into_iter().map(|(n, _)| n).collect()
-                    };
-                    for name in due {
-                        // Its stale iceoryx2 resources go first, so it can open its services again.
-                        transport::reap_dead_nodes(&config);
-                        let (bin, mut extra) = match names.iter().position(|n| *n == name) {
-                            Some(i) if i > 0 => {
-                                ("follower", vec!["--slot".to_string(), i.to_string(), "--resume".into()])
-                            }
-                            _ => ("obstacle-sensor", Vec::new()),
-                        };
-                        extra.extend(sup.extra_args(&name));
-                        children.spawn(&name, bin, &common(&extra))?;
-                        eprintln!("formation: t = {now_t:.2} s: restarted {name}");
-                        sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
-                    }
-                    for f in sup.log.drain(..) {
-                        rec.log.write(&LogRecord::Fault(f))?;
-                    }
-                    if show && last_progress.elapsed() >= Duration::from_millis(100) {
-                        last_progress = Instant::now();
-                        eprint!("\r{}: tick {}/{} ", scenario.name, rec.ticks, total);
-                    }
-                }
-                Ok(())
-            };
-            match step() {
-                Ok(()) if rec.done => CallbackProgression::Stop,
-                Ok(()) => CallbackProgression::Continue,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
+                if let Some(t) = last {
+                    progress.send(&Progress { tick: t })?;
                 }
             }
-        })
-        .map_err(transport::err("recording the run"));
+            if id.has_event_from(&g_timer) {
+                timer.ack();
+                let now_t = rec.last_tick.map_or(0.0, |k| scenario.time(k));
+                while let Some((name, st)) = children.exited() {
+                    sup.exited(&name, st, now_t)?;
+                }
+                sup.inject(now_t, &children);
+                let due: Vec<String> = {
+                    let now = Instant::now();
+                    let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
+                    sup.pending = later;
+                    due.into_iter().map(|(n, _)| n).collect()
+                };
+                for name in due {
+                    // Its stale iceoryx2 resources go first, so it can open its services again.
+                    transport::reap_dead_nodes(&config);
+                    let (bin, mut extra) = match names.iter().position(|n| *n == name) {
+                        Some(i) if i > 0 => ("follower", vec!["--slot".to_string(), i.to_string(), "--resume".into()]),
+                        _ => ("obstacle-sensor", Vec::new()),
+                    };
+                    extra.extend(sup.extra_args(&name));
+                    children.spawn(&name, bin, &common(&extra))?;
+                    eprintln!("formation: t = {now_t:.2} s: restarted {name}");
+                    sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
+                }
+                for f in sup.log.drain(..) {
+                    rec.log.write(&LogRecord::Fault(f))?;
+                }
+                if show && last_progress.elapsed() >= Duration::from_millis(100) {
+                    last_progress = Instant::now();
+                    eprint!("\r{}: tick {}/{} ", scenario.name, rec.ticks, total);
+                }
+            }
+            Ok(())
+        };
+        match step() {
+            Ok(()) if rec.done => CallbackProgression::Stop,
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("recording the run"));
     drop((g_rec, g_ev, g_timer));
     if show {
         eprintln!();

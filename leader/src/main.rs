@@ -57,7 +57,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut others = Vec::with_capacity(scenario.followers.len());
     let mut last: Option<u64> = None;
     let mut failure = None;
-    ws.wait_and_process(|_| {
+    transport::wait_and_process(&ws, |_| {
         let mut step = || -> anyhow::Result<()> {
             measurement.drain_events()?;
             scan.drain_events()?;

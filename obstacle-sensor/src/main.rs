@@ -43,7 +43,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut readings = Vec::new();
     let mut last: Option<u64> = None;
     let mut failure = None;
-    ws.wait_and_process(|_| {
+    transport::wait_and_process(&ws, |_| {
         let mut step = || -> anyhow::Result<()> {
             truth.drain_events()?;
             if truth.latest(&mut t)? && last != Some(t.tick) {

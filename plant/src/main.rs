@@ -40,12 +40,15 @@ fn main() -> ExitCode {
     main_with("plant", || run(&args))
 }
 
-/// Realtime: consecutive missed deadlines after which a robot counts as lost (50 ms at 100 Hz).
-const LOST_AFTER_MISSES: u32 = 5;
+/// Realtime: consecutive missed deadlines after which a robot counts as lost (30 ms at 100 Hz).
+const LOST_AFTER_MISSES: u32 = 3;
 /// Lockstep: how long the plant waits for a robot's command before it counts as lost.
 const LOCKSTEP_STALL: Duration = Duration::from_secs(1);
-/// How often the plant looks for dead processes.
-const NODE_SCAN: Duration = Duration::from_millis(20);
+/// How often the plant's watchdog wakes.
+const WATCHDOG: Duration = Duration::from_millis(20);
+/// Realtime: how often the plant looks for dead processes (a node scan costs about a
+/// millisecond; missed deadlines find a dead robot sooner).
+const NODE_SCAN: Duration = Duration::from_millis(200);
 
 struct Loop {
     plant: Plant,
@@ -195,7 +198,7 @@ impl Loop {
                     status |= Record::MISSED;
                     self.misses[r] += 1;
                     if self.mode == TimingMode::Realtime && self.misses[r] >= LOST_AFTER_MISSES {
-                        self.lose(r, "missed 5 deadlines");
+                        self.lose(r, "missed 3 deadlines");
                     }
                 }
             }
@@ -257,7 +260,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     if !args.no_wait {
         let g = ws.attach_notification(&start).map_err(transport::err("attach start"))?;
         let mut started = false;
-        ws.wait_and_process(|id| {
+        transport::wait_and_process(&ws, |id| {
             if id.has_event_from(&g) {
                 started = true;
                 return CallbackProgression::Stop;
@@ -276,70 +279,79 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
     let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
     let g_watch = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
-    watchdog.every(NODE_SCAN)?;
+    watchdog.every(WATCHDOG)?;
+    let mut last_scan = Instant::now();
     lp.started_ns = transport::now_ns();
     lp.publish(&measurement, &truth)?;
     if lp.mode == TimingMode::Realtime {
         timer.fire_at(lp.started_ns + lp.period_ns)?;
     }
     let mut failure: Option<anyhow::Error> = None;
-    let result = ws
-        .wait_and_process(|id| {
-            let mut step = || -> anyhow::Result<()> {
-                if id.has_event_from(&g_prog) {
-                    progress.drain_events()?;
-                    progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
-                }
-                if id.has_event_from(&g_cmd) {
-                    commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-                }
-                if id.has_event_from(&g_watch) {
-                    watchdog.ack();
+    let result = transport::wait_and_process(&ws, |id| {
+        let mut step = || -> anyhow::Result<()> {
+            if id.has_event_from(&g_prog) {
+                progress.drain_events()?;
+                progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+            }
+            if id.has_event_from(&g_cmd) {
+                commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
+            }
+            if id.has_event_from(&g_watch) {
+                watchdog.ack();
+                // Lockstep: only while the plant is held up waiting for a command;
+                // realtime: every NODE_SCAN.
+                let due = match lp.mode {
+                    TimingMode::Lockstep => !lp.done && lp.waiting_since.elapsed() >= WATCHDOG,
+                    TimingMode::Realtime => last_scan.elapsed() >= NODE_SCAN,
+                };
+                if due {
+                    last_scan = Instant::now();
                     lp.scan_nodes(&config);
-                    if lp.mode == TimingMode::Lockstep && !lp.done {
+                    if lp.mode == TimingMode::Lockstep {
                         lp.check_stall();
                     }
                 }
-                if lp.done {
-                    return Ok(());
-                }
-                lp.poll(&subs)?;
-                match lp.mode {
-                    TimingMode::Lockstep => {
-                        // Flow control only when a recorder listens (a hand-started plant may
-                        // have none).
-                        let recorder = record.subscribers() > 0;
-                        while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
-                            lp.finish(&record, None)?;
-                            if !lp.done {
-                                lp.publish(&measurement, &truth)?;
-                            }
-                        }
-                    }
-                    TimingMode::Realtime => {
-                        if id.has_event_from(&g_timer) {
-                            timer.ack();
-                            let due = lp.started_ns + (lp.k as i64 + 1) * lp.period_ns;
-                            let late = transport::now_ns() - due;
-                            lp.finish(&record, Some(late))?;
-                            if !lp.done {
-                                lp.publish(&measurement, &truth)?;
-                                timer.fire_at(due + lp.period_ns)?;
-                            }
+            }
+            if lp.done {
+                return Ok(());
+            }
+            lp.poll(&subs)?;
+            match lp.mode {
+                TimingMode::Lockstep => {
+                    // Flow control only when a recorder listens (a hand-started plant may
+                    // have none).
+                    let recorder = record.subscribers() > 0;
+                    while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
+                        lp.finish(&record, None)?;
+                        if !lp.done {
+                            lp.publish(&measurement, &truth)?;
                         }
                     }
                 }
-                Ok(())
-            };
-            match step() {
-                Ok(()) => CallbackProgression::Continue,
-                Err(e) => {
-                    failure = Some(e);
-                    CallbackProgression::Stop
+                TimingMode::Realtime => {
+                    if id.has_event_from(&g_timer) {
+                        timer.ack();
+                        let due = lp.started_ns + (lp.k as i64 + 1) * lp.period_ns;
+                        let late = transport::now_ns() - due;
+                        lp.finish(&record, Some(late))?;
+                        if !lp.done {
+                            lp.publish(&measurement, &truth)?;
+                            timer.fire_at(due + lp.period_ns)?;
+                        }
+                    }
                 }
             }
-        })
-        .map_err(transport::err("plant loop"))?;
+            Ok(())
+        };
+        match step() {
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("plant loop"))?;
     if let Some(e) = failure {
         return Err(e);
     }

@@ -97,6 +97,7 @@ pub struct LeaderController {
     lqr: LqrSolver,
     base: Pose,
     last_u: Option<Command>,
+    last_k: Option<u64>,
     ioaa: Ioaa,
     times: TimeBase,
     safety: Option<SafetyFilter>,
@@ -138,6 +139,7 @@ impl LeaderController {
             lqr: LqrSolver::new(h, n),
             base: scenario.leader_initial(),
             last_u: None,
+            last_k: None,
             ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
             times: TimeBase::new(scenario.period),
             safety: scenario.safety_filter(),
@@ -178,10 +180,23 @@ impl LeaderController {
     /// allocate).
     pub fn step(&mut self, k: u64, z: &Pose, scan: &[ObstacleReading], others: &[Vector2<f64>]) -> &LeaderOutput {
         let t = self.period;
-        if let Some(u) = self.last_u {
-            self.ekf.predict(&u, t);
-            self.ekf.update(z);
+        match self.last_k {
+            // Ticks were skipped (the process was stopped or late): the reference moves on
+            // with time, and the observer starts again from the measurement.
+            Some(last) if k > last + 1 => {
+                for j in last + 1..k {
+                    self.base = step(&self.base, &self.profile_at(j).at(self.times.at(j)), t);
+                }
+                self.ekf.restart(*z);
+            }
+            _ => {
+                if let Some(u) = self.last_u {
+                    self.ekf.predict(&u, t);
+                    self.ekf.update(z);
+                }
+            }
         }
+        self.last_k = Some(k);
         let est = self.ekf.s;
         // The plan as the leader knows it now: the profile in force at k, from here on.
         let plan = *self.profile_at(k);

@@ -503,3 +503,23 @@ pub fn reap_dead_nodes(config: &Config) -> Vec<String> {
     });
     dead
 }
+
+/// `WaitSet::wait_and_process` that tells a real SIGINT from a stop and continue.
+///
+/// iceoryx2 0.10 maps every EINTR of its epoll wait to [`WaitSetRunResult::Interrupt`], and a
+/// process that is stopped (SIGSTOP) and continued (SIGCONT) gets EINTR there although nobody
+/// asked it to stop: without this, a hung-then-resumed controller would quit. A spurious
+/// interrupt (no SIGINT/SIGTERM recorded by iceoryx2's handler) just waits again.
+pub fn wait_and_process<F: FnMut(WaitSetAttachmentId<Ipc>) -> CallbackProgression>(
+    ws: &WaitSet<Ipc>,
+    mut f: F,
+) -> Result<iceoryx2::waitset::WaitSetRunResult, TransportError> {
+    use iceoryx2::waitset::WaitSetRunResult;
+    loop {
+        let r = ws.wait_and_process(&mut f).map_err(iox("WaitSet wait"))?;
+        if r == WaitSetRunResult::Interrupt && !iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+            continue;
+        }
+        return Ok(r);
+    }
+}

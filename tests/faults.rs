@@ -1,0 +1,197 @@
+//! Faults: a killed follower is detected and braked, the rest carry on, it rejoins.
+
+use crate::util::{Launch, Scratch, exclusive, processes_with, text};
+use std::time::Duration;
+
+fn summary(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// (t, robot) → (x, y, x_d, y_d, v) from trajectory.csv.
+fn rows(out: &std::path::Path) -> Vec<(f64, String, [f64; 5])> {
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    csv.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let g = |i: usize| f[i].parse::<f64>().unwrap();
+            (g(0), f[1].to_string(), [g(2), g(3), g(8), g(9), g(10)])
+        })
+        .collect()
+}
+
+fn assert_clean(l: &Launch) {
+    let id = l.run_id().expect("run id");
+    assert!(
+        shared::transport::namespace_files(&id).is_empty(),
+        "files left: {:?}",
+        shared::transport::namespace_files(&id)
+    );
+    assert!(processes_with(&id).is_empty(), "processes left");
+}
+
+fn kill_and_rejoin(mode: &str) {
+    let _x = exclusive();
+    let dir = Scratch::new(&format!("kill-{mode}"));
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        mode,
+        "--quiet",
+        "--set",
+        "duration=20",
+        "--set",
+        "supervision.restart=on-failure",
+        "--set",
+        "supervision.backoff_ms=100",
+        "--inject",
+        "kill:f1@6s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(300)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{s}");
+    let f = &faults[0];
+    assert_eq!(f["robot"], "f1");
+    assert_eq!(f["kind"], "kill");
+    let (at, detected) = (f["at"].as_f64().unwrap(), f["detected_at"].as_f64().expect("detected"));
+    assert!(detected >= at, "{f}");
+    if mode == "realtime" {
+        assert!(detected - at <= 0.05 + 1e-9, "realtime detection within 50 ms: {f}");
+    }
+    let restarted = f["restarted_at"].as_f64().expect("restarted");
+    assert!(f["back_in_formation_at"].as_f64().is_some_and(|b| b >= restarted), "{f}");
+    // Every robot at every tick, the survivors never lost.
+    let r = rows(&out);
+    assert_eq!(r.len(), 3 * 2001);
+    assert_eq!(s["timing"]["lost_ticks"]["f2"], 0, "{s}");
+    assert_eq!(s["timing"]["lost_ticks"]["leader"], 0, "{s}");
+    // While lost, f1 is braked (never accelerated) to a stop.
+    let f1: Vec<&(f64, String, [f64; 5])> =
+        r.iter().filter(|x| x.1 == "f1" && x.0 > detected && x.0 < restarted).collect();
+    assert!(!f1.is_empty());
+    for w in f1.windows(2) {
+        assert!(w[1].2[4].abs() <= w[0].2[4].abs() + 1e-12, "braking: {:?}", w);
+    }
+    // Back in its slot at the end.
+    for name in ["f1", "f2"] {
+        let d = s["robots"][name]["final_deviation"].as_f64().unwrap();
+        assert!(d < 0.05, "{name} final deviation {d}: {s}");
+    }
+    assert_clean(&l);
+}
+
+#[test]
+fn killed_follower_is_braked_and_rejoins_realtime() {
+    kill_and_rejoin("realtime");
+}
+
+#[test]
+fn killed_follower_is_braked_and_rejoins_lockstep() {
+    kill_and_rejoin("lockstep");
+}
+
+#[test]
+fn twenty_kills_leave_no_crashed_survivor_and_no_shared_memory() {
+    let _x = exclusive();
+    let dir = Scratch::new("twenty");
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=14",
+        "--set",
+        "supervision.restart=on-failure",
+        "--set",
+        "supervision.max_restarts=30",
+        "--set",
+        "supervision.backoff_ms=50",
+        "--inject",
+        "kill:random-follower@every:0.6s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    let faults = s["faults"].as_array().unwrap();
+    let kills = faults.iter().filter(|f| f["kind"] == "kill").count();
+    assert!(kills >= 20, "{kills} kills: {s}");
+    // Nothing but the injected kills: no survivor (nor a restarted follower) crashed.
+    assert!(faults.iter().all(|f| f["kind"] == "kill" && f["robot"] != "leader"), "{s}");
+    assert_eq!(s["timing"]["ticks"], 1401);
+    assert_clean(&l);
+}
+
+#[test]
+fn leader_loss_stops_the_followers_apart() {
+    let _x = exclusive();
+    let dir = Scratch::new("leader-loss");
+    let out = dir.path().join("run");
+    let args = ["paper-part1", "--mode", "realtime", "--quiet", "--set", "duration=9", "--inject", "kill:leader@5s"];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let r = rows(&out);
+    let last_t = r.last().unwrap().0;
+    let at_end: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.0 == last_t).collect();
+    for x in &at_end {
+        assert!(x.2[4].abs() < 1e-9, "{} still moving at the end: v = {}", x.1, x.2[4]);
+    }
+    let (a, b) = (at_end[1].2, at_end[2].2);
+    let gap = (a[0] - b[0]).hypot(a[1] - b[1]);
+    assert!(gap >= 0.6, "followers {gap} m apart");
+    assert_clean(&l);
+}
+
+#[test]
+fn stopped_and_continued_follower_comes_back() {
+    let _x = exclusive();
+    let dir = Scratch::new("stop-cont");
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=16",
+        "--inject",
+        "stop:f2@5s",
+        "--inject",
+        "cont:f2@6s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    let f = s["faults"].as_array().unwrap().iter().find(|f| f["kind"] == "stop").cloned().expect("stop fault");
+    assert!(f["detected_at"].as_f64().is_some(), "{s}");
+    assert!(f["back_in_formation_at"].as_f64().is_some(), "{s}");
+    assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
+    assert_clean(&l);
+}
+
+#[test]
+fn a_second_controller_cannot_drive_a_robot() {
+    let _x = exclusive();
+    let dir = Scratch::new("second");
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&["paper-part3", "--mode", "realtime", "--quiet", "--set", "duration=20"], &out);
+    assert!(l.wait_for(Duration::from_secs(60), |l| {
+        std::fs::metadata(l.out.join("flight.log")).is_ok_and(|m| m.len() > 5000)
+    }));
+    let id = l.run_id().unwrap();
+    let o = std::process::Command::new(crate::util::bin("follower"))
+        .args(["--run-id", &id, "--scenario", out.join("scenario.toml").to_str().unwrap(), "--slot", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("formation/command/f1") && err.contains("already driving"), "{err}");
+}
