@@ -182,7 +182,7 @@ fn a_second_controller_cannot_drive_a_robot() {
     let _x = exclusive();
     let dir = Scratch::new("second");
     let out = dir.path().join("run");
-    let mut l = Launch::start(&["paper-part3", "--mode", "realtime", "--quiet", "--set", "duration=20"], &out);
+    let l = Launch::start(&["paper-part3", "--mode", "realtime", "--quiet", "--set", "duration=20"], &out);
     assert!(l.wait_for(Duration::from_secs(60), |l| {
         std::fs::metadata(l.out.join("flight.log")).is_ok_and(|m| m.len() > 5000)
     }));
