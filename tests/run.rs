@@ -184,3 +184,40 @@ fn a_child_that_crashes_at_start_fails_the_run_with_its_name() {
     assert!(shared::transport::namespace_files(id.trim()).is_empty());
     assert!(processes_with(id.trim()).is_empty());
 }
+
+#[test]
+fn export_reads_a_log_back_and_reports_where_a_damaged_one_breaks() {
+    let _x = exclusive();
+    let dir = Scratch::new("export");
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&run_args("paper-part3", "lockstep", &["duration=4"]), &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let log = out.join("flight.log");
+    // Intact: the export equals the run's own trajectory.csv.
+    let e1 = dir.path().join("e1");
+    let o = formation(&[
+        "export",
+        log.to_str().unwrap(),
+        "--csv",
+        e1.to_str().unwrap(),
+        "--json",
+        dir.path().join("all.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(std::fs::read(e1.join("trajectory.csv")).unwrap() == std::fs::read(out.join("trajectory.csv")).unwrap());
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("all.json")).unwrap()).unwrap();
+    assert_eq!(json["ticks"].as_array().unwrap().len(), 401);
+    // Truncated in the middle: reported with the offset, everything before it exported.
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.path().join("cut.log");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e2 = dir.path().join("e2");
+    let o = formation(&["export", cut.to_str().unwrap(), "--csv", e2.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let all = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(all.contains("byte"), "the damage is reported with its offset: {all}");
+    let rows = std::fs::read_to_string(e2.join("trajectory.csv")).unwrap().lines().count() - 1;
+    assert!(rows > 3 * 100 && rows < 3 * 401, "{rows} rows exported");
+    assert_eq!(rows % 3, 0);
+}

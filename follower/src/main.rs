@@ -83,8 +83,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut have_s = !filter;
     let mut readings = Vec::new();
     let mut others = Vec::with_capacity(n);
+    // Armed only while a measurement waits for the leader's state, so an idle follower sleeps.
     let watchdog = Timer::new()?;
-    watchdog.every(Duration::from_millis(10))?;
     let _gw = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
     let mut resume = args.resume;
     let mut leader_lost = false;
@@ -156,6 +156,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     Instant::now()
                 }
             };
+            if !leader_lost {
+                watchdog.fire_at(transport::now_ns() + 10_000_000)?;
+            }
             let gap = if have_l { k.saturating_sub(l.tick) } else { k };
             let lost = match scenario.timing.mode {
                 TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
