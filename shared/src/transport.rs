@@ -242,7 +242,19 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
         .subscriber_max_buffer_size(topic.buffer())
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(iox(format!("open {name}")))
+        .map_err(|e| {
+            let detail = format!("{e:?}");
+            let hint = if detail.contains("IncompatibleTypes") {
+                format!(
+                    " (the service carries a different payload layout under the same type name: a process \
+                     built from other sources than this {} ; rebuild every process from one tree)",
+                    std::any::type_name::<T>()
+                )
+            } else {
+                String::new()
+            };
+            TransportError::Iceoryx { what: format!("open {name}"), detail: detail + &hint }
+        })
 }
 
 /// Opens (or creates) the event service `name` with the project's QoS.
@@ -521,5 +533,42 @@ pub fn wait_and_process<F: FnMut(WaitSetAttachmentId<Ipc>) -> CallbackProgressio
             continue;
         }
         return Ok(r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::LeaderState;
+
+    /// A payload with LeaderState's type name and another layout: what an out-of-date build
+    /// would publish.
+    #[derive(Debug, Clone, Copy, ZeroCopySend)]
+    #[repr(C)]
+    #[type_name("formation.v1.LeaderState")]
+    struct OldLeaderState {
+        tick: u64,
+    }
+
+    #[test]
+    fn a_different_payload_layout_is_refused_at_open() {
+        let run = format!("t{}-layout", std::process::id());
+        let cfg = config(&run).unwrap_or_else(|e| panic!("{e}"));
+        let n = node(&cfg, "layout-test").unwrap_or_else(|e| panic!("{e}"));
+        let ok = open_topic::<LeaderState>(&n, &Topic::Leader);
+        assert!(ok.is_ok(), "{:?}", ok.err());
+        let err = open_topic::<OldLeaderState>(&n, &Topic::Leader).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("formation/leader") && err.contains("different payload layout"), "{err}");
+        drop(ok);
+        drop(n);
+        let _ = remove_namespace(&run);
+        assert!(namespace_files(&run).is_empty());
+    }
+
+    #[test]
+    fn run_ids_are_checked() {
+        assert!(config("ok-id_1").is_ok());
+        assert!(config("../etc").is_err());
+        assert!(config("").is_err());
     }
 }
