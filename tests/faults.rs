@@ -195,3 +195,23 @@ fn a_second_controller_cannot_drive_a_robot() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("formation/command/f1") && err.contains("already driving"), "{err}");
 }
+
+#[test]
+fn a_dead_plant_ends_the_run_with_a_report_and_an_intact_log() {
+    let _x = exclusive();
+    let dir = Scratch::new("plant-dead");
+    let out = dir.path().join("run");
+    let args = ["paper-part1", "--mode", "realtime", "--quiet", "--set", "duration=10", "--inject", "kill:plant@2s"];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(!o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("the plant ended"), "{}", text(&o));
+    // The log reads back whole up to the last tick.
+    let e = dir.path().join("e");
+    let x = crate::util::formation(&["export", out.join("flight.log").to_str().unwrap(), "--csv", e.to_str().unwrap()]);
+    assert!(x.status.success(), "{}", text(&x));
+    let rows = std::fs::read_to_string(e.join("trajectory.csv")).unwrap().lines().count() - 1;
+    assert!(rows >= 3 * 150 && rows % 3 == 0, "{rows}");
+    assert_clean(&l);
+}

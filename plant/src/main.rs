@@ -166,10 +166,7 @@ impl Loop {
 
     /// A command the plant accepts: finite and within the scenario's limits.
     fn valid(&self, c: &CommandWire) -> bool {
-        let tol = 1.0 + 1e-9;
-        c.u.iter().all(|x| x.is_finite())
-            && c.u[0].abs() <= self.limits.v_max * tol
-            && c.u[1].abs() <= self.limits.omega_max * tol
+        shared::plant::acceptable(&c.command(), &self.limits)
     }
 
     fn window_open(&self) -> bool {

@@ -7,6 +7,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+/// Whether the plant accepts a command: finite and within the scenario's v/ω limits (a
+/// controller that sends anything else is rejected and its last good command held).
+pub fn acceptable(u: &Command, limits: &crate::scenario::Limits) -> bool {
+    let tol = 1.0 + 1e-9;
+    u.x.is_finite() && u.y.is_finite() && u.x.abs() <= limits.v_max * tol && u.y.abs() <= limits.omega_max * tol
+}
+
 /// True states of all robots (index 0 the leader, then f1, f2, …).
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -59,5 +66,22 @@ impl Plant {
         for (s, u) in self.states.iter_mut().zip(commands) {
             *s = step(s, u, self.period);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Limits;
+
+    #[test]
+    fn rejects_non_finite_and_over_limit_commands() {
+        let l = Limits::default();
+        assert!(acceptable(&Command::new(0.98, -1.0), &l));
+        assert!(acceptable(&Command::new(-l.v_max, l.omega_max), &l));
+        assert!(!acceptable(&Command::new(f64::NAN, 0.0), &l));
+        assert!(!acceptable(&Command::new(0.0, f64::INFINITY), &l));
+        assert!(!acceptable(&Command::new(l.v_max * 1.01, 0.0), &l));
+        assert!(!acceptable(&Command::new(0.0, -l.omega_max * 1.01), &l));
     }
 }
