@@ -215,3 +215,40 @@ fn a_dead_plant_ends_the_run_with_a_report_and_an_intact_log() {
     assert!(rows >= 3 * 150 && rows % 3 == 0, "{rows}");
     assert_clean(&l);
 }
+
+#[test]
+fn a_restarted_plant_resumes_from_the_flight_log() {
+    let _x = exclusive();
+    let dir = Scratch::new("plant-restart");
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=10",
+        "--set",
+        "supervision.restart=on-failure",
+        "--inject",
+        "kill:plant@4s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    assert_eq!(s["timing"]["ticks"], 1001, "every tick recorded across the restart: {s}");
+    let f = &s["faults"][0];
+    assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("plant"), Some("kill")), "{s}");
+    assert!(f["restarted_at"].as_f64().is_some(), "{s}");
+    // The trajectory is continuous across the restart: no robot jumps.
+    let r = rows(&out);
+    for name in ["leader", "f1", "f2"] {
+        let mine: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.1 == name).collect();
+        for w in mine.windows(2) {
+            let step = (w[1].2[0] - w[0].2[0]).hypot(w[1].2[1] - w[0].2[1]);
+            assert!(step < 0.06, "{name} jumped {step} m at t = {}", w[1].0);
+        }
+    }
+    assert_clean(&l);
+}

@@ -203,15 +203,14 @@ impl Supervisor {
     fn exited(&mut self, name: &str, status: std::process::ExitStatus, t: f64) -> anyhow::Result<()> {
         eprintln!("formation: t = {t:.2} s: {name} ended ({status})");
         self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
-        if name == "plant" {
+        let n = self.restarts.entry(name.to_string()).or_default();
+        let restart = self.policy.restart == shared::faults::RestartPolicy::OnFailure
+            && name != "leader"
+            && *n < self.policy.max_restarts;
+        if name == "plant" && !restart {
             bail!("the plant ended at t = {t:.2} s ({status}); the run cannot go on without it");
         }
-        let n = self.restarts.entry(name.to_string()).or_default();
-        let restartable = name != "leader";
-        if self.policy.restart == shared::faults::RestartPolicy::OnFailure
-            && restartable
-            && *n < self.policy.max_restarts
-        {
+        if restart {
             *n += 1;
             self.pending.push((name.to_string(), Instant::now() + Duration::from_millis(self.policy.backoff_ms)));
         }
@@ -391,6 +390,11 @@ fn record_run(
                     transport::reap_dead_nodes(&config);
                     let (bin, mut extra) = match names.iter().position(|n| *n == name) {
                         Some(i) if i > 0 => ("follower", vec!["--slot".to_string(), i.to_string(), "--resume".into()]),
+                        _ if name == "plant" => {
+                            // The new plant resumes from the last tick in the log.
+                            rec.log.flush()?;
+                            ("plant", vec!["--resume-from".to_string(), log_path.display().to_string()])
+                        }
                         _ => ("obstacle-sensor", Vec::new()),
                     };
                     extra.extend(sup.extra_args(&name));

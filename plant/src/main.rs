@@ -33,6 +33,10 @@ struct Args {
     /// Start ticking at once instead of waiting for the launcher's start event.
     #[arg(long)]
     no_wait: bool,
+    /// A restarted plant: take the robots' states from the last tick of this flight log and go
+    /// on from the tick after it (implies --no-wait).
+    #[arg(long, value_name = "LOG")]
+    resume_from: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -100,6 +104,34 @@ impl Loop {
             started_ns: 0,
             done: false,
         }
+    }
+
+    /// Takes the states after the last tick of a flight log: s_{K+1} = f(s_K, u_K) with the
+    /// commands the log says were applied at K; the run goes on at K+1.
+    fn resume_from(&mut self, log: &std::path::Path) -> anyhow::Result<()> {
+        let contents = shared::flightlog::read_log(log).with_context(|| format!("reading {}", log.display()))?;
+        let last = contents.ticks().last().with_context(|| format!("{} has no tick to resume from", log.display()))?;
+        anyhow::ensure!(
+            last.rows.len() == self.robots,
+            "{} has {} robots, the scenario {}",
+            log.display(),
+            last.rows.len(),
+            self.robots
+        );
+        let states: Vec<Pose> = last.rows.iter().map(|r| Pose::from(r.truth)).collect();
+        let commands: Vec<Command> = last.rows.iter().map(|r| Command::new(r.command[0], r.command[1])).collect();
+        self.plant.set_states(states);
+        self.plant.integrate(&commands);
+        for (a, r) in self.applied.iter_mut().zip(&last.rows) {
+            a.u = r.command;
+            a.estimate = r.estimate;
+            a.desired = r.desired;
+            a.l = r.l;
+            a.phi = r.phi;
+        }
+        self.k = last.tick + 1;
+        eprintln!("plant: resuming at tick {} from {}", self.k, log.display());
+        Ok(())
     }
 
     /// Publishes tick k's measurements and truth.
@@ -254,7 +286,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     announce_ready(&node, Role::Plant)?;
 
     let ws = transport::waitset()?;
-    if !args.no_wait {
+    if !args.no_wait && args.resume_from.is_none() {
         let g = ws.attach_notification(&start).map_err(transport::err("attach start"))?;
         let mut started = false;
         transport::wait_and_process(&ws, |id| {
@@ -272,6 +304,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
     }
 
     let mut lp = Loop::new(&scenario);
+    if let Some(log) = &args.resume_from {
+        lp.resume_from(log)?;
+    }
     let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
     let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
     let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
