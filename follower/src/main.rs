@@ -85,6 +85,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut others = Vec::with_capacity(n);
     // Armed only while a measurement waits for the leader's state, so an idle follower sleeps.
     let watchdog = Timer::new()?;
+    // iceoryx2 0.10 can lose a notification under load: a slow poll bounds its cost to 50 ms.
+    let poll = Timer::new()?;
+    poll.every(Duration::from_millis(50))?;
+    let _gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
     let _gw = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
     let mut resume = args.resume;
     let mut leader_lost = false;
@@ -99,6 +103,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     transport::wait_and_process(&ws, |_| {
         let mut step = || -> anyhow::Result<()> {
             watchdog.ack();
+            poll.ack();
             measurement.drain_events()?;
             leader.drain_events()?;
             have_m |= measurement.latest(&mut m)?;

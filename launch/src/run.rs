@@ -350,11 +350,14 @@ fn record_run(
     let mut buf = Box::new(Record::ZERO);
     let result = transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
-            if id.has_event_from(&g_ev) {
+            // Every wake-up (the 10 ms timer included) reads both inputs: a lost notification
+            // must not hold the plant at its flow-control window.
+            let _ = (&g_ev, &g_rec);
+            {
                 leader_events.drain_events()?;
                 leader_events.for_each(|e| rec.on_events(e))?;
             }
-            if id.has_event_from(&g_rec) {
+            {
                 records.drain_events()?;
                 let mut last = None;
                 let mut err = None;

@@ -47,6 +47,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let ws = transport::waitset()?;
     let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
     let _gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
+    // iceoryx2 0.10 can lose a notification under load: a slow poll of the inputs bounds the
+    // cost of one to 50 ms.
+    let poll = transport::Timer::new()?;
+    poll.every(std::time::Duration::from_millis(50))?;
+    let _gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
     let mut m = Box::new(Measurement::ZERO);
     let mut s = Box::new(Scan::ZERO);
     let mut have_m = false;
@@ -59,6 +64,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut failure = None;
     transport::wait_and_process(&ws, |_| {
         let mut step = || -> anyhow::Result<()> {
+            poll.ack();
             measurement.drain_events()?;
             scan.drain_events()?;
             have_m |= measurement.latest(&mut m)?;

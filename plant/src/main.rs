@@ -321,13 +321,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut failure: Option<anyhow::Error> = None;
     let result = transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
-            if id.has_event_from(&g_prog) {
-                progress.drain_events()?;
-                progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
-            }
-            if id.has_event_from(&g_cmd) {
-                commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-            }
+            // Every wake-up drains every listener and reads every input: iceoryx2 0.10 can lose
+            // a notification under load (seen on formation/commands in long lockstep runs), and
+            // the watchdog then costs one period instead of the run.
+            progress.drain_events()?;
+            progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+            commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
+            let _ = (&g_prog, &g_cmd);
             if id.has_event_from(&g_watch) {
                 watchdog.ack();
                 // Lockstep: only while the plant is held up waiting for a command;
