@@ -1,0 +1,257 @@
+//! One floor run: this executable re-executed as plant, sensor, leader and one process per
+//! follower in a fresh namespace, and the recorder in this process, as `formation run` records
+//! (same ports, same ready/start handshake, same acks), minus the flight log.
+
+use crate::procs::{self, Children};
+use crate::roles::{RoleKind, robot_names};
+use anyhow::{Context, bail};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use shared::messages::{LeaderEvents, Progress, Record};
+use shared::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// Removes a run's namespace when dropped (declare it before anything that holds a port of
+/// the run, so it goes last).
+struct Namespace(String);
+
+impl Drop for Namespace {
+    fn drop(&mut self) {
+        if let Err(e) = transport::remove_namespace(&self.0) {
+            eprintln!("formation-floor: removing the namespace of run {}: {e}", self.0);
+        }
+    }
+}
+
+/// What one floor run measured.
+#[derive(Debug, Clone)]
+pub struct FloorOutcome {
+    /// Its namespace.
+    pub run_id: String,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// From the start event to the last record, as `formation run` times it (s).
+    pub wall_s: f64,
+    /// CPU seconds per process (`/proc/<pid>/stat`, read after the last tick while they idle),
+    /// then `recorder` (this thread, getrusage).
+    pub cpu: Vec<(String, f64)>,
+    /// CPU seconds of all of them from getrusage: the reaped children plus the recorder thread.
+    pub total_cpu_s: f64,
+    /// No record came for the stall time: the run was stopped; `ticks` is how far it got.
+    pub stalled: bool,
+}
+
+/// Runs one floor run of `ticks` ticks with `followers` followers; `exe` is this executable. A
+/// run with no record for `stall` is stopped and reported as stalled.
+pub fn run(
+    exe: &Path,
+    followers: usize,
+    ticks: u64,
+    startup_timeout: Duration,
+    stall: Duration,
+) -> anyhow::Result<FloorOutcome> {
+    // The id is used as it comes: the listeners' socket paths hold it twice and are near the
+    // 108-byte limit. It changes every millisecond; wait for a fresh one if it is taken.
+    let mut run_id = transport::new_run_id();
+    while transport::root_dir(&run_id).exists() {
+        std::thread::sleep(Duration::from_millis(1));
+        run_id = transport::new_run_id();
+    }
+    let _ns = Namespace(run_id.clone());
+    let children0 = procs::reaped_children_cpu_s()?;
+    let r = record(exe, &run_id, followers, ticks, startup_timeout, stall)
+        .with_context(|| format!("floor run {run_id}"))?;
+    let children1 = procs::reaped_children_cpu_s()?;
+    let mut cpu = r.cpu;
+    cpu.push(("recorder".to_string(), r.recorder_cpu_s));
+    let total_cpu_s = children1 - children0 + r.recorder_cpu_s;
+    Ok(FloorOutcome { run_id, ticks: r.ticks, wall_s: r.wall_s, cpu, total_cpu_s, stalled: r.stalled })
+}
+
+/// What [`record`] returns.
+struct Recorded {
+    wall_s: f64,
+    ticks: u64,
+    cpu: Vec<(String, f64)>,
+    recorder_cpu_s: f64,
+    stalled: bool,
+}
+
+/// Spawns the roles, records the run and reaps them.
+fn record(
+    exe: &Path,
+    run_id: &str,
+    followers: usize,
+    ticks: u64,
+    startup_timeout: Duration,
+    stall: Duration,
+) -> anyhow::Result<Recorded> {
+    let cpu0 = procs::thread_cpu_s()?;
+    let config = transport::config(run_id)?;
+    let node = transport::node(&config, "launcher")?;
+    let records = Inlet::<Record>::open(&node, &Topic::Record)?;
+    let leader_events = Inlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
+    let progress = Outlet::<Progress>::open(&node, &Topic::Progress)?;
+    let ready = transport::listener(&node, events::READY)?;
+    let start = transport::notifier(&node, events::START)?;
+    let timer = Timer::new()?;
+
+    let common = |role: RoleKind, index: usize| -> Vec<String> {
+        [
+            "--role",
+            role.as_str(),
+            "--run-id",
+            run_id,
+            "--index",
+            &index.to_string(),
+            "--followers",
+            &followers.to_string(),
+            "--ticks",
+            &ticks.to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let mut children = Children::default();
+    let mut expected: Vec<(EventId, String)> = Vec::new();
+    children.spawn("plant", exe, &common(RoleKind::Plant, 0))?;
+    expected.push((ready_id(Role::Plant), "plant".into()));
+    children.spawn("sensor", exe, &common(RoleKind::Sensor, 0))?;
+    expected.push((ready_id(Role::Sensor), "sensor".into()));
+    children.spawn("leader", exe, &common(RoleKind::Leader, 0))?;
+    expected.push((ready_id(Role::Robot(0)), "leader".into()));
+    for (i, name) in robot_names(followers).iter().enumerate().skip(1) {
+        children.spawn(name, exe, &common(RoleKind::Follower, i))?;
+        expected.push((ready_id(Role::Robot(i)), name.clone()));
+    }
+
+    let ws = transport::waitset()?;
+    {
+        let g_ready = ws.attach_notification(&ready).map_err(transport::err("attach ready"))?;
+        let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+        timer.every(Duration::from_millis(20))?;
+        let deadline = Instant::now() + startup_timeout;
+        let mut failure: Option<String> = None;
+        let r = ws
+            .wait_and_process(|id| {
+                if id.has_event_from(&g_ready) {
+                    let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
+                }
+                if id.has_event_from(&g_timer) {
+                    timer.ack();
+                    if let Some((name, st)) = children.exited() {
+                        failure = Some(format!("{name} exited during start-up ({st})"));
+                    } else if Instant::now() > deadline {
+                        let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
+                        failure = Some(format!("{} did not come up within {:?}", missing.join(", "), startup_timeout));
+                    }
+                }
+                if expected.is_empty() || failure.is_some() {
+                    CallbackProgression::Stop
+                } else {
+                    CallbackProgression::Continue
+                }
+            })
+            .map_err(transport::err("waiting for the processes"))?;
+        if let Some(f) = failure {
+            bail!("{f}");
+        }
+        if !matches!(r, WaitSetRunResult::StopRequest) {
+            bail!("interrupted during start-up");
+        }
+    }
+
+    let mut got = 0u64;
+    let mut last_tick: Option<u64> = None;
+    let mut done = false;
+    let mut stalled = false;
+    let mut last_seen = Instant::now();
+    let started = Instant::now();
+    start.notify().map_err(transport::err("notify start"))?;
+    timer.every(Duration::from_millis(100))?;
+    let g_rec = ws.attach_notification(&records.listener).map_err(transport::err("attach records"))?;
+    let g_ev = ws.attach_notification(&leader_events.listener).map_err(transport::err("attach leader events"))?;
+    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut buf = Box::new(Record::ZERO);
+    let mut ev = Box::new(LeaderEvents::ZERO);
+    let result = ws.wait_and_process(|id| {
+        let mut step = || -> anyhow::Result<()> {
+            if id.has_event_from(&g_ev) {
+                leader_events.drain_events()?;
+                leader_events.for_each(|e| *ev = *e)?;
+            }
+            if id.has_event_from(&g_rec) {
+                records.drain_events()?;
+                let mut last = None;
+                let mut err = None;
+                records.for_each(|r| {
+                    *buf = *r;
+                    if last_tick.is_some_and(|l| buf.tick <= l) {
+                        return;
+                    }
+                    if buf.tick != last_tick.map_or(0, |l| l + 1) && err.is_none() {
+                        err = Some(anyhow::anyhow!(
+                            "record of tick {} after {:?}: records were lost",
+                            buf.tick,
+                            last_tick
+                        ));
+                    }
+                    got += 1;
+                    last_tick = Some(buf.tick);
+                    done |= buf.flags & Record::LAST != 0;
+                    last = Some(buf.tick);
+                })?;
+                if let Some(e) = err {
+                    return Err(e);
+                }
+                if let Some(t) = last {
+                    last_seen = Instant::now();
+                    progress.send(&Progress { tick: t })?;
+                }
+            }
+            if id.has_event_from(&g_timer) {
+                timer.ack();
+                if let Some((name, st)) = children.exited() {
+                    bail!("{name} exited during the run ({st})");
+                }
+                if last_seen.elapsed() > stall {
+                    stalled = true;
+                }
+            }
+            Ok(())
+        };
+        match step() {
+            Ok(()) if done || stalled => CallbackProgression::Stop,
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    });
+    let wall = started.elapsed().as_secs_f64();
+    let recorder_cpu = procs::thread_cpu_s()? - cpu0;
+    drop((g_rec, g_ev, g_timer));
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    match result.map_err(transport::err("recording the run"))? {
+        WaitSetRunResult::StopRequest if done || stalled => {}
+        r => bail!("recording ended early ({r:?}) after {got} ticks"),
+    }
+    anyhow::ensure!(stalled || got == ticks, "recorded {got} ticks of {ticks}");
+
+    // Every role has handled its last tick (or is stuck) and idles in its WaitSet: its CPU time
+    // is final.
+    let hz = procs::clock_ticks();
+    let cpu =
+        children.procs.iter().map(|p| (p.name.clone(), procs::proc_cpu_s(p.pid(), hz).unwrap_or(f64::NAN))).collect();
+    let st = children.stop_all(Duration::from_secs(3));
+    if !stalled {
+        procs::check_statuses(&st)?;
+    }
+    Ok(Recorded { wall_s: wall, ticks: got, cpu, recorder_cpu_s: recorder_cpu, stalled })
+}

@@ -1,0 +1,258 @@
+//! Child processes that are always reaped, and CPU time from `/proc/<pid>/stat` and
+//! `getrusage`.
+
+use anyhow::Context;
+use nix::sys::resource::{UsageWho, getrusage};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// One child process.
+#[derive(Debug)]
+pub struct Proc {
+    /// Its name in the run.
+    pub name: String,
+    /// The process.
+    pub child: Child,
+    /// Its exit status once reaped.
+    pub status: Option<ExitStatus>,
+}
+
+impl Proc {
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+/// The children of one run. Dropping it terminates and reaps every one still running, so no
+/// child outlives a failed or panicking run.
+#[derive(Debug, Default)]
+pub struct Children {
+    /// The processes, in spawn order.
+    pub procs: Vec<Proc>,
+}
+
+impl Children {
+    /// Spawns `path` with `args` as `name`; stdin and stdout null, stderr inherited.
+    pub fn spawn(&mut self, name: &str, path: &Path, args: &[String]) -> anyhow::Result<()> {
+        let child = Command::new(path)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting {name} ({})", path.display()))?;
+        self.procs.push(Proc { name: name.to_string(), child, status: None });
+        Ok(())
+    }
+
+    /// The first child that has exited and not been reported yet, with its status.
+    pub fn exited(&mut self) -> Option<(String, ExitStatus)> {
+        for p in &mut self.procs {
+            if p.status.is_none() {
+                if let Ok(Some(st)) = p.child.try_wait() {
+                    p.status = Some(st);
+                    return Some((p.name.clone(), st));
+                }
+            }
+        }
+        None
+    }
+
+    /// Waits (blocking) for every child to end by itself; returns their statuses.
+    pub fn wait_all(&mut self) -> anyhow::Result<Vec<(String, ExitStatus)>> {
+        for p in &mut self.procs {
+            if p.status.is_none() {
+                p.status = Some(p.child.wait().with_context(|| format!("waiting for {}", p.name))?);
+            }
+        }
+        Ok(self.statuses())
+    }
+
+    /// Sends SIGTERM to every running child, gives them `grace` to end (checking every 2 ms,
+    /// sleeping in between), SIGKILLs the rest, and reaps all.
+    pub fn stop_all(&mut self, grace: Duration) -> Vec<(String, ExitStatus)> {
+        for p in &self.procs {
+            if p.status.is_none() {
+                if let Ok(pid) = i32::try_from(p.pid()) {
+                    let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
+                }
+            }
+        }
+        let deadline = Instant::now() + grace;
+        for p in &mut self.procs {
+            while p.status.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.status = Some(st),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
+                    _ => {
+                        let _ = p.child.kill();
+                        p.status = p.child.wait().ok();
+                        break;
+                    }
+                }
+            }
+        }
+        self.statuses()
+    }
+
+    fn statuses(&self) -> Vec<(String, ExitStatus)> {
+        self.procs.iter().filter_map(|p| p.status.map(|s| (p.name.clone(), s))).collect()
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.stop_all(Duration::from_secs(3));
+    }
+}
+
+/// Fails naming the first child that did not exit with status 0.
+pub fn check_statuses(st: &[(String, ExitStatus)]) -> anyhow::Result<()> {
+    match st.iter().find(|(_, s)| !s.success()) {
+        Some((name, s)) => anyhow::bail!("{name} ended with {s}"),
+        None => Ok(()),
+    }
+}
+
+/// Clock ticks per second of `/proc/<pid>/stat` times (USER_HZ).
+pub fn clock_ticks() -> f64 {
+    match nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK) {
+        Ok(Some(t)) if t > 0 => t as f64,
+        _ => 100.0,
+    }
+}
+
+/// The fields of a `/proc/<pid>/stat` line after the `(comm)`: index 0 is field 3 (state).
+fn stat_fields(line: &str) -> Option<Vec<&str>> {
+    let close = line.rfind(')')?;
+    Some(line[close + 1..].split_whitespace().collect())
+}
+
+/// utime + stime (fields 14, 15) of a `/proc/<pid>/stat` line, in clock ticks.
+pub fn parse_cpu_ticks(line: &str) -> Option<u64> {
+    let f = stat_fields(line)?;
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+/// The parent pid (field 4) of a `/proc/<pid>/stat` line.
+pub fn parse_ppid(line: &str) -> Option<u32> {
+    stat_fields(line)?.get(1)?.parse().ok()
+}
+
+/// Process `pid`'s CPU seconds (user + system, all threads) so far, if it still exists.
+pub fn proc_cpu_s(pid: u32, hz: f64) -> Option<f64> {
+    let line = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    parse_cpu_ticks(&line).map(|t| t as f64 / hz)
+}
+
+/// The children of `pid`: from `/proc/<pid>/task/*/children`, or by scanning `/proc` for its
+/// parent pid where the kernel lacks that file.
+pub fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    let mut have_file = false;
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            if let Ok(s) = std::fs::read_to_string(t.path().join("children")) {
+                have_file = true;
+                out.extend(s.split_whitespace().filter_map(|p| p.parse::<u32>().ok()));
+            }
+        }
+    }
+    if !have_file {
+        if let Ok(rd) = std::fs::read_dir("/proc") {
+            for e in rd.flatten() {
+                let Some(p) = e.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else { continue };
+                if let Ok(line) = std::fs::read_to_string(e.path().join("stat")) {
+                    if parse_ppid(&line) == Some(pid) {
+                        out.push(p);
+                    }
+                }
+            }
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// The role name of a real process from its argv: `plant`, `sensor`, `leader`, `f1`, ….
+pub fn label_from_argv(argv: &[&str]) -> String {
+    let bin = argv.first().map_or("?", |a| a.rsplit('/').next().unwrap_or(a));
+    match bin {
+        "obstacle-sensor" => "sensor".to_string(),
+        "follower" => match argv.iter().position(|a| *a == "--slot").and_then(|i| argv.get(i + 1)) {
+            Some(n) => format!("f{n}"),
+            None => "follower".to_string(),
+        },
+        b => b.to_string(),
+    }
+}
+
+/// [`label_from_argv`] of process `pid`.
+pub fn label_of(pid: u32) -> String {
+    let raw = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+    let text = String::from_utf8_lossy(&raw);
+    let argv: Vec<&str> = text.split('\0').filter(|a| !a.is_empty()).collect();
+    label_from_argv(&argv)
+}
+
+fn usage_s(who: UsageWho) -> anyhow::Result<f64> {
+    let u = getrusage(who).context("getrusage")?;
+    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+    Ok(s(u.user_time()) + s(u.system_time()))
+}
+
+/// CPU seconds of every descendant reaped so far (including what they reaped).
+pub fn reaped_children_cpu_s() -> anyhow::Result<f64> {
+    usage_s(UsageWho::RUSAGE_CHILDREN)
+}
+
+/// CPU seconds of the calling thread so far.
+pub fn thread_cpu_s() -> anyhow::Result<f64> {
+    usage_s(UsageWho::RUSAGE_THREAD)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_stat_with_odd_comm() {
+        let line = "4242 (a b) c) S 7 4242 4242 0 -1 4194560 10 0 0 0 123 45 6 7 20 0 1 0 1 1 1";
+        assert_eq!(parse_cpu_ticks(line), Some(168));
+        assert_eq!(parse_ppid(line), Some(7));
+        assert_eq!(parse_cpu_ticks("garbage"), None);
+    }
+
+    #[test]
+    fn reads_own_stat() {
+        let me = std::process::id();
+        assert!(proc_cpu_s(me, clock_ticks()).is_some());
+        let line = std::fs::read_to_string("/proc/self/stat").unwrap();
+        assert_eq!(parse_ppid(&line), Some(std::os::unix::process::parent_id()));
+    }
+
+    #[test]
+    fn labels() {
+        assert_eq!(label_from_argv(&["/x/target/release/plant", "--run-id", "r"]), "plant");
+        assert_eq!(label_from_argv(&["/x/obstacle-sensor"]), "sensor");
+        assert_eq!(label_from_argv(&["follower", "--run-id", "r", "--slot", "2"]), "f2");
+        assert_eq!(label_from_argv(&["leader"]), "leader");
+    }
+
+    #[test]
+    fn children_are_found_and_reaped() {
+        let mut c = Children::default();
+        c.spawn("sleeper", Path::new("/bin/sleep"), &["30".to_string()]).unwrap();
+        let pid = c.procs[0].pid();
+        assert!(children_of(std::process::id()).contains(&pid));
+        let st = c.stop_all(Duration::from_secs(2));
+        assert_eq!(st.len(), 1);
+        assert!(check_statuses(&st).is_err());
+        assert!(!children_of(std::process::id()).contains(&pid));
+    }
+}
