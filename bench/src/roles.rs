@@ -150,7 +150,7 @@ impl PlantLoop {
         rec.flags = if k >= self.last_tick { Record::LAST } else { 0 };
         for r in 0..self.robots {
             let fresh = self.latest[r].filter(|c| c.tick == k);
-            rec.missed[r] = u8::from(fresh.is_none());
+            rec.status[r] = if fresh.is_none() { Record::MISSED } else { 0 };
             if let Some(c) = fresh {
                 self.applied[r] = c;
             }
