@@ -99,3 +99,16 @@ fn bad_scenarios_exit_2_naming_file_field_and_value() {
     let o = formation(&["sim", "no-such-scenario", "--out", "x"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
+
+#[test]
+fn sim_writes_the_resolved_scenario_and_it_runs_to_the_same_csv() {
+    let dir = Scratch::new("sim-toml");
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let o = formation(&["sim", "paper-part3", "--out", a.to_str().unwrap(), "--quiet", "--set", "duration=2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let toml = a.join("scenario.toml");
+    assert!(std::fs::read_to_string(&toml).unwrap().contains("duration = 2.0"));
+    let o = formation(&["sim", toml.to_str().unwrap(), "--out", b.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read(a.join("trajectory.csv")).unwrap(), std::fs::read(b.join("trajectory.csv")).unwrap());
+}

@@ -114,7 +114,8 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
-    /// Run a scenario in this one process and write trajectory.csv and summary.json.
+    /// Run a scenario in this one process and write trajectory.csv, summary.json and
+    /// scenario.toml.
     ///
     /// Same scenario and seed give a byte-identical trajectory.csv.
     Sim {
@@ -336,9 +337,12 @@ fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool) -> anyhow
     let summary_path = out.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     std::fs::write(&summary_path, json + "\n").with_context(|| format!("cannot write {}", summary_path.display()))?;
+    let scenario_path = out.join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml())
+        .with_context(|| format!("cannot write {}", scenario_path.display()))?;
     if !quiet {
         print!("{}", summary.human());
-        println!("wrote {} and {}", csv_path.display(), summary_path.display());
+        println!("wrote {}, {} and {}", csv_path.display(), summary_path.display(), scenario_path.display());
     }
     Ok(())
 }
