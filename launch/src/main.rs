@@ -1,9 +1,10 @@
 //! `formation`: the command users type. Runs scenarios as processes over iceoryx2 (`run`) or in
-//! one process (`sim`), reads flight logs back (`export`), lists and prints the embedded
-//! scenarios (`scenarios`).
+//! one process (`sim`), reads flight logs back (`export`), draws a run's figures (`plot`), lists
+//! and prints the embedded scenarios (`scenarios`).
 
 mod children;
 mod export;
+mod plot;
 mod report;
 mod run;
 
@@ -131,6 +132,19 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Draw the figures of a run directory (from its trajectory.csv, summary.json and
+    /// scenario.toml): trajectories, estimation_errors, deviations, deviations_log, shape and
+    /// distances, one file each.
+    Plot {
+        /// A directory written by `formation sim` or `formation run`.
+        run_dir: PathBuf,
+        /// Where to write the figures (created if missing; default RUN_DIR).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Image format.
+        #[arg(long, value_enum, default_value_t = plot::Format::Png)]
+        format: plot::Format,
     },
     /// List the embedded scenarios, or print one as TOML.
     Scenarios {
@@ -290,6 +304,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Sim { scenario, out, set, quiet } => sim(&scenario, &out, &set, quiet),
+        Command::Plot { run_dir, out, format } => {
+            let data = plot::RunData::load(&run_dir).map_err(|e| BadInput(format!("{e:#}")))?;
+            for (path, (w, h)) in plot::draw(&data, out.as_deref().unwrap_or(&run_dir), format)? {
+                println!("wrote {} ({w}x{h})", path.display());
+            }
+            Ok(())
+        }
         Command::Scenarios { action: None } => {
             let width = EMBEDDED.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
             for (name, _) in EMBEDDED {
