@@ -115,8 +115,8 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
-    /// Run a scenario in this one process and write trajectory.csv, summary.json and
-    /// scenario.toml.
+    /// Run a scenario in this one process and write trajectory.csv, summary.json,
+    /// scenario.toml and the figures (see `plot`).
     ///
     /// Same scenario and seed give a byte-identical trajectory.csv.
     Sim {
@@ -132,6 +132,9 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long, short)]
         quiet: bool,
+        /// Do not draw the figures.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// Draw the figures of a run directory (from its trajectory.csv, summary.json and
     /// scenario.toml): trajectories, estimation_errors, deviations, deviations_log, shape and
@@ -303,7 +306,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Sim { scenario, out, set, quiet } => sim(&scenario, &out, &set, quiet),
+        Command::Sim { scenario, out, set, quiet, no_plots } => sim(&scenario, &out, &set, quiet, no_plots),
         Command::Plot { run_dir, out, format } => {
             let data = plot::RunData::load(&run_dir).map_err(|e| BadInput(format!("{e:#}")))?;
             for (path, (w, h)) in plot::draw(&data, out.as_deref().unwrap_or(&run_dir), format)? {
@@ -332,7 +335,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool) -> anyhow::Result<()> {
+fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool, no_plots: bool) -> anyhow::Result<()> {
     let scenario = Scenario::load(name, set).map_err(BadInput::from)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
     let csv_path = out.join("trajectory.csv");
@@ -364,6 +367,14 @@ fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool) -> anyhow
     if !quiet {
         print!("{}", summary.human());
         println!("wrote {}, {} and {}", csv_path.display(), summary_path.display(), scenario_path.display());
+    }
+    if !no_plots {
+        // The figures are a convenience: the run itself succeeded, so a failure here warns.
+        match plot::RunData::load(out).and_then(|d| plot::draw(&d, out, plot::Format::Png)) {
+            Ok(files) if !quiet => println!("drew {} figures in {}", files.len(), out.display()),
+            Ok(_) => {}
+            Err(e) => eprintln!("formation: warning: not all figures drawn: {e:#}"),
+        }
     }
     Ok(())
 }
