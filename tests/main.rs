@@ -5,5 +5,6 @@
 
 mod cli;
 mod faults;
+mod plot;
 mod run;
 mod util;
