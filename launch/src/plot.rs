@@ -650,11 +650,14 @@ where
                 continue;
             }
             Swatch::Note | Swatch::Item => {
-                let indent = if matches!(e.swatch, Swatch::Item) { "      " } else { "" };
-                let fits = |s: &str| fig.measure(s, &small).0 <= max_w;
-                for (k, line) in wrap_text(&e.text, fits).into_iter().enumerate() {
-                    let line = if k == 0 { line } else { format!("{indent}{line}") };
-                    fig.text(area, &line, (left, y + 9), small)?;
+                // Continuation lines of an item are indented by position (an SVG viewer may
+                // collapse leading spaces).
+                let indent = if matches!(e.swatch, Swatch::Item) { 24 } else { 0 };
+                for (k, line) in
+                    wrap_text(&e.text, |s| fig.measure(s, &small).0 <= max_w - indent as f32).into_iter().enumerate()
+                {
+                    let x = if k == 0 { left } else { left + indent };
+                    fig.text(area, &line, (x, y + 9), small)?;
                     y += 19;
                 }
                 continue;
