@@ -1,6 +1,6 @@
 //! The figures: `formation sim` draws them, `formation plot` redraws them (PNG or SVG).
 
-use crate::util::{Scratch, formation, text};
+use crate::util::{Scratch, exclusive, formation, text};
 use std::path::Path;
 
 /// The figure files, and the size of those whose size is fixed (launch/src/plot.rs).
@@ -79,6 +79,8 @@ fn short_sim(name: &str, out: &Path, extra: &[&str]) -> std::process::Output {
 
 #[test]
 fn sim_draws_every_figure_for_every_embedded_scenario() {
+    // Busy on a core for seconds: never beside a realtime run (see `exclusive`).
+    let _x = exclusive();
     let dir = Scratch::new("figures");
     let names = embedded();
     assert_eq!(names.len(), 9, "{names:?}");
@@ -97,6 +99,8 @@ fn sim_draws_every_figure_for_every_embedded_scenario() {
 
 #[test]
 fn plot_redraws_a_run_directory_as_svg_elsewhere() {
+    // Busy on a core for seconds: never beside a realtime run (see `exclusive`).
+    let _x = exclusive();
     let dir = Scratch::new("plot-svg");
     let run = dir.path().join("run");
     let o = short_sim("branch-b4", &run, &["--no-plots"]);
@@ -126,6 +130,8 @@ fn plot_redraws_a_run_directory_as_svg_elsewhere() {
 
 #[test]
 fn plot_of_a_missing_or_incomplete_run_directory_exits_2() {
+    // Busy on a core for seconds: never beside a realtime run (see `exclusive`).
+    let _x = exclusive();
     let dir = Scratch::new("plot-bad");
     let missing = dir.path().join("nope");
     let o = formation(&["plot", missing.to_str().unwrap()]);
@@ -148,6 +154,8 @@ fn plot_of_a_missing_or_incomplete_run_directory_exits_2() {
 
 #[test]
 fn sim_warns_but_succeeds_when_a_figure_cannot_be_written() {
+    // Busy on a core for seconds: never beside a realtime run (see `exclusive`).
+    let _x = exclusive();
     let dir = Scratch::new("plot-fails");
     let out = dir.path().join("run");
     // A directory where a figure should go: the PNG cannot be written.
