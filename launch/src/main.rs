@@ -1,9 +1,10 @@
 //! `formation`: the command users type. Runs scenarios as processes over iceoryx2 (`run`) or in
-//! one process (`sim`), reads flight logs back (`export`), lists and prints the embedded
-//! scenarios (`scenarios`).
+//! one process (`sim`), reads flight logs back (`export`), draws a run's figures (`plot`), lists
+//! and prints the embedded scenarios (`scenarios`).
 
 mod children;
 mod export;
+mod plot;
 mod report;
 mod run;
 
@@ -114,7 +115,8 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
-    /// Run a scenario in this one process and write trajectory.csv and summary.json.
+    /// Run a scenario in this one process and write trajectory.csv, summary.json,
+    /// scenario.toml and the figures (see `plot`).
     ///
     /// Same scenario and seed give a byte-identical trajectory.csv.
     Sim {
@@ -130,6 +132,22 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long, short)]
         quiet: bool,
+        /// Do not draw the figures.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Draw the figures of a run directory (from its trajectory.csv, summary.json and
+    /// scenario.toml): trajectories, estimation_errors, deviations, deviations_log, shape and
+    /// distances, one file each.
+    Plot {
+        /// A directory written by `formation sim` or `formation run`.
+        run_dir: PathBuf,
+        /// Where to write the figures (created if missing; default RUN_DIR).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Image format.
+        #[arg(long, value_enum, default_value_t = plot::Format::Png)]
+        format: plot::Format,
     },
     /// List the embedded scenarios, or print one as TOML.
     Scenarios {
@@ -288,7 +306,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Sim { scenario, out, set, quiet } => sim(&scenario, &out, &set, quiet),
+        Command::Sim { scenario, out, set, quiet, no_plots } => sim(&scenario, &out, &set, quiet, no_plots),
+        Command::Plot { run_dir, out, format } => {
+            let data = plot::RunData::load(&run_dir).map_err(|e| BadInput(format!("{e:#}")))?;
+            for (path, (w, h)) in plot::draw(&data, out.as_deref().unwrap_or(&run_dir), format)? {
+                println!("wrote {} ({w}x{h})", path.display());
+            }
+            Ok(())
+        }
         Command::Scenarios { action: None } => {
             let width = EMBEDDED.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
             for (name, _) in EMBEDDED {
@@ -310,7 +335,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool) -> anyhow::Result<()> {
+fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool, no_plots: bool) -> anyhow::Result<()> {
     let scenario = Scenario::load(name, set).map_err(BadInput::from)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create output directory {}", out.display()))?;
     let csv_path = out.join("trajectory.csv");
@@ -336,9 +361,20 @@ fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool) -> anyhow
     let summary_path = out.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;
     std::fs::write(&summary_path, json + "\n").with_context(|| format!("cannot write {}", summary_path.display()))?;
+    let scenario_path = out.join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml())
+        .with_context(|| format!("cannot write {}", scenario_path.display()))?;
     if !quiet {
         print!("{}", summary.human());
-        println!("wrote {} and {}", csv_path.display(), summary_path.display());
+        println!("wrote {}, {} and {}", csv_path.display(), summary_path.display(), scenario_path.display());
+    }
+    if !no_plots {
+        // The figures are a convenience: the run itself succeeded, so a failure here warns.
+        match plot::RunData::load(out).and_then(|d| plot::draw(&d, out, plot::Format::Png)) {
+            Ok(files) if !quiet => println!("drew {} figures in {}", files.len(), out.display()),
+            Ok(_) => {}
+            Err(e) => eprintln!("formation: warning: not all figures drawn: {e:#}"),
+        }
     }
     Ok(())
 }
