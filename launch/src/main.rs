@@ -45,7 +45,7 @@ enum Command {
         /// the scenario's `[timing] mode`.
         #[arg(long, value_enum)]
         mode: Option<Mode>,
-        /// Output directory (default runs/<run id>/).
+        /// Output directory (default `runs/<run id>/`).
         #[arg(long, short)]
         out: Option<PathBuf>,
         /// Override a scenario field; repeatable (see `sim --help`).

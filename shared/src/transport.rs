@@ -518,7 +518,8 @@ pub fn reap_dead_nodes(config: &Config) -> Vec<String> {
 
 /// `WaitSet::wait_and_process` that tells a real SIGINT from a stop and continue.
 ///
-/// iceoryx2 0.10 maps every EINTR of its epoll wait to [`WaitSetRunResult::Interrupt`], and a
+/// iceoryx2 0.10 maps every EINTR of its epoll wait to
+/// [`WaitSetRunResult::Interrupt`](iceoryx2::waitset::WaitSetRunResult::Interrupt), and a
 /// process that is stopped (SIGSTOP) and continued (SIGCONT) gets EINTR there although nobody
 /// asked it to stop: without this, a hung-then-resumed controller would quit. A spurious
 /// interrupt (no SIGINT/SIGTERM recorded by iceoryx2's handler) just waits again.
