@@ -252,3 +252,22 @@ fn a_restarted_plant_resumes_from_the_flight_log() {
     }
     assert_clean(&l);
 }
+
+#[test]
+fn a_lying_controllers_nan_commands_are_rejected_and_counted() {
+    let _x = exclusive();
+    let dir = Scratch::new("lie");
+    let out = dir.path().join("run");
+    let args = ["paper-part1", "--mode", "lockstep", "--quiet", "--set", "duration=12", "--inject", "lie:f2@5s"];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    assert_eq!(s["timing"]["rejected_commands"]["f2"], 50, "{s}");
+    assert_eq!(s["timing"]["rejected_commands"]["f1"], 0, "{s}");
+    assert_eq!(s["timing"]["rejected_commands"]["leader"], 0, "{s}");
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(!csv.contains("NaN") && !csv.contains("inf"), "a rejected command never reaches the plant");
+    assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
+    assert_clean(&l);
+}

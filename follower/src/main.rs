@@ -36,6 +36,10 @@ struct Args {
     /// Fault injection: take this much longer for every tick (a slow controller).
     #[arg(long, value_name = "MS", default_value_t = 0.0)]
     delay_ms: f64,
+    /// Fault injection: from this run time (s), publish non-finite commands for 0.5 s (a lying
+    /// controller; the plant rejects them and holds the last good command).
+    #[arg(long, value_name = "S")]
+    lie_at: Option<f64>,
 }
 
 /// Ticks without the leader's state, while measurements go on, after which the leader is lost.
@@ -150,7 +154,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 fill(&mut readings, &mut others);
                 let out = ctrl.step(&z, &l.view(index), &readings, &others);
                 std::thread::sleep(delay);
-                command.send(&CommandWire::from_follower(k, args.slot as u32, &out))?;
+                let mut wire = CommandWire::from_follower(k, args.slot as u32, &out);
+                let t = scenario.time(k);
+                if args.lie_at.is_some_and(|at| t >= at && t < at + 0.5) {
+                    wire.u = [f64::NAN, f64::INFINITY];
+                }
+                command.send(&wire)?;
                 return Ok(());
             }
             // No leader state for this tick (yet): is the leader lost?

@@ -63,6 +63,9 @@ enum Command {
         /// Print nothing but errors.
         #[arg(long, short)]
         quiet: bool,
+        /// Do not draw the figures.
+        #[arg(long)]
+        no_plots: bool,
     },
     /// Read a flight log back: as trajectory.csv and summary.json in a directory, or as JSON.
     ///
@@ -222,7 +225,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet } => {
+        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet, no_plots } => {
             let mut s = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
             if !inject.is_empty() {
                 s.supervision.inject.extend(inject.iter().cloned());
@@ -244,6 +247,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 startup_timeout: std::time::Duration::from_secs_f64(startup_timeout),
                 quiet,
             })?;
+            if !no_plots {
+                draw_figures(&outcome.dir, quiet);
+            }
             if !quiet {
                 println!("run {} complete: {}", outcome.run_id, outcome.dir.display());
             }
@@ -369,12 +375,17 @@ fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool, no_plots:
         println!("wrote {}, {} and {}", csv_path.display(), summary_path.display(), scenario_path.display());
     }
     if !no_plots {
-        // The figures are a convenience: the run itself succeeded, so a failure here warns.
-        match plot::RunData::load(out).and_then(|d| plot::draw(&d, out, plot::Format::Png)) {
-            Ok(files) if !quiet => println!("drew {} figures in {}", files.len(), out.display()),
-            Ok(_) => {}
-            Err(e) => eprintln!("formation: warning: not all figures drawn: {e:#}"),
-        }
+        draw_figures(out, quiet);
     }
     Ok(())
+}
+
+/// Draws a finished run's figures as PNG into its directory. The figures are a convenience: the
+/// run itself succeeded, so a failure here only warns.
+fn draw_figures(dir: &std::path::Path, quiet: bool) {
+    match plot::RunData::load(dir).and_then(|d| plot::draw(&d, dir, plot::Format::Png)) {
+        Ok(files) if !quiet => println!("drew {} figures in {}", files.len(), dir.display()),
+        Ok(_) => {}
+        Err(e) => eprintln!("formation: warning: not all figures drawn: {e:#}"),
+    }
 }

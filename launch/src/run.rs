@@ -153,13 +153,18 @@ impl Supervisor {
         })
     }
 
-    /// Extra arguments a process starts with (a delay fault).
+    /// Extra arguments a process starts with (a delay fault, a lying controller).
     fn extra_args(&self, name: &str) -> Vec<String> {
         self.injections
             .iter()
             .filter_map(|(f, _)| match f {
                 Fault::Delay { target, seconds } if target == name => {
                     Some(vec!["--delay-ms".to_string(), (seconds * 1e3).to_string()])
+                }
+                Fault::Signal { action: FaultAction::Lie, target: FaultTarget::Named(n), time: FaultTime::At(t) }
+                    if n == name =>
+                {
+                    Some(vec!["--lie-at".to_string(), t.to_string()])
                 }
                 _ => None,
             })
@@ -187,6 +192,12 @@ impl Supervisor {
                 FaultAction::Kill => (Signal::SIGKILL, "kill"),
                 FaultAction::Stop => (Signal::SIGSTOP, "stop"),
                 FaultAction::Cont => (Signal::SIGCONT, "cont"),
+                FaultAction::Lie => {
+                    // The follower was started with --lie-at and lies by itself.
+                    self.log.push(FaultRecord { robot: name, kind: "lie".to_string(), at: t });
+                    self.injections[i].1 = f64::INFINITY;
+                    continue;
+                }
             };
             if !name.is_empty() && children.signal(&name, sig) {
                 eprintln!("formation: t = {t:.2} s: injected {kind} into {name}");

@@ -13,6 +13,8 @@ pub enum FaultAction {
     Stop,
     /// SIGCONT: a stopped process goes on.
     Cont,
+    /// A lying controller: for half a second it publishes non-finite commands (followers only).
+    Lie,
 }
 
 /// Which process.
@@ -34,8 +36,8 @@ pub enum FaultTime {
 }
 
 /// One injected fault: `ACTION:TARGET@TIME` (`kill:f1@5s`, `stop:leader@3s`,
-/// `kill:random-follower@every:2s`), or `delay:TARGET:DURATION` (`delay:f2:30ms`: that
-/// controller takes this much longer every tick).
+/// `kill:random-follower@every:2s`, `lie:f2@5s`: NaN commands for 0.5 s), or
+/// `delay:TARGET:DURATION` (`delay:f2:30ms`: that controller takes this much longer every tick).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Fault {
     /// A signal at a time.
@@ -93,6 +95,7 @@ impl std::str::FromStr for Fault {
             "kill" => FaultAction::Kill,
             "stop" => FaultAction::Stop,
             "cont" => FaultAction::Cont,
+            "lie" => FaultAction::Lie,
             other => return Err(bad(&format!("unknown action `{other}`"))),
         };
         let (target, when) = rest.split_once('@').ok_or_else(|| bad("expected TARGET@TIME"))?;
@@ -124,6 +127,7 @@ impl fmt::Display for Fault {
                     FaultAction::Kill => "kill",
                     FaultAction::Stop => "stop",
                     FaultAction::Cont => "cont",
+                    FaultAction::Lie => "lie",
                 };
                 let t = match target {
                     FaultTarget::Named(n) => n.as_str(),
@@ -198,6 +202,7 @@ mod tests {
             "kill:random-follower@every:2s",
             "delay:f2:30ms",
             "kill:plant@10s",
+            "lie:f2@5s",
         ] {
             let f: Fault = s.parse().unwrap_or_else(|e| panic!("{e}"));
             let again: Fault = f.to_string().parse().unwrap_or_else(|e| panic!("{e}"));

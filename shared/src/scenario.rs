@@ -759,6 +759,15 @@ impl Scenario {
                 crate::faults::Fault::Signal { target: crate::faults::FaultTarget::Named(n), .. } => Some(n.clone()),
                 _ => None,
             };
+            if let crate::faults::Fault::Signal { action: crate::faults::FaultAction::Lie, target, time } = &f {
+                let ok = matches!(time, crate::faults::FaultTime::At(_))
+                    && matches!(target, crate::faults::FaultTarget::Named(n) if n.starts_with('f') && names.contains(n));
+                if !ok {
+                    return Err(format!(
+                        "supervision.inject[{i}] = {spec:?}: lie takes a named follower and a time (lie:f2@5s)"
+                    ));
+                }
+            }
             if let Some(t) = target {
                 if t != "plant" && t != "sensor" && !names.contains(&t) {
                     return Err(format!(
