@@ -173,7 +173,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             if !leader_lost {
                 watchdog.fire_at(transport::now_ns() + 10_000_000)?;
             }
-            let gap = if have_l { k.saturating_sub(l.tick) } else { k };
+            // Only a leader that was heard from can be lost (a restarted follower waits for it).
+            let gap = if have_l { k.saturating_sub(l.tick) } else { 0 };
             let lost = match scenario.timing.mode {
                 TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
                 TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
