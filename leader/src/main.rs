@@ -60,6 +60,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut ev = Box::new(LeaderEvents::ZERO);
     let mut readings = Vec::new();
     let mut others = Vec::with_capacity(scenario.followers.len());
+    let mut lost = vec![false; scenario.followers.len() + 1];
     let mut last: Option<u64> = None;
     let mut failure = None;
     transport::wait_and_process(&ws, |_| {
@@ -74,6 +75,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             let k = m.tick;
             last = Some(k);
+            // The plant says which robots it has lost: say so once per change.
+            for (r, (was, now)) in lost.iter_mut().zip(&m.lost[..m.robots as usize]).enumerate().skip(1) {
+                if *was != (*now != 0) {
+                    *was = *now != 0;
+                    let state = if *was { "lost (the plant is braking it)" } else { "back" };
+                    eprintln!("leader: f{r} is {state} at tick {k}");
+                }
+            }
             s.get(0, &mut readings);
             others.clear();
             others.extend(m.z[1..m.robots as usize].iter().map(|p| nalgebra::Vector2::new(p[0], p[1])));

@@ -143,6 +143,7 @@ impl Loop {
         self.truth.robots = self.robots as u32;
         for (r, (z, s)) in self.z.iter().zip(self.plant.states()).enumerate() {
             self.measurement.z[r] = [z.x, z.y, z.z];
+            self.measurement.lost[r] = u8::from(self.lost[r]);
             self.truth.s[r] = [s.x, s.y, s.z];
         }
         t.send(&self.truth)?;

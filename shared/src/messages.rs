@@ -30,6 +30,9 @@ pub struct Measurement {
     pub reserved: u32,
     /// Q_k per robot: [x, y, θ].
     pub z: [[f64; 3]; MAX_ROBOTS],
+    /// 1 for each robot the plant counts as lost (its process died or stopped answering; the
+    /// plant is braking it), so every robot learns of it with the next measurement.
+    pub lost: [u8; MAX_ROBOTS],
 }
 
 /// plant → sensor: the true states s_k.
@@ -282,7 +285,7 @@ impl CommandWire {
 
 impl Measurement {
     /// An empty message.
-    pub const ZERO: Self = Self { tick: 0, robots: 0, reserved: 0, z: [[0.0; 3]; MAX_ROBOTS] };
+    pub const ZERO: Self = Self { tick: 0, robots: 0, reserved: 0, z: [[0.0; 3]; MAX_ROBOTS], lost: [0; MAX_ROBOTS] };
 }
 
 impl Truth {
