@@ -25,6 +25,8 @@ pub struct Proc {
 #[derive(Debug, Default)]
 pub struct Children {
     procs: Vec<Proc>,
+    /// Where each child's output is also written (`<dir>/<name>.log`, appended across restarts).
+    pub log_dir: Option<PathBuf>,
 }
 
 /// Where the process binaries are: next to the running `formation`.
@@ -33,7 +35,13 @@ pub fn bin_dir() -> anyhow::Result<PathBuf> {
     exe.parent().map(Path::to_path_buf).context("the formation binary has no directory")
 }
 
-fn pump<R: std::io::Read + Send + 'static>(name: String, src: R, to_stderr: bool) -> JoinHandle<()> {
+/// Copies a child's output line by line to ours, prefixed with its name, and to its log file.
+fn pump<R: std::io::Read + Send + 'static>(
+    name: String,
+    src: R,
+    to_stderr: bool,
+    log: Option<std::sync::Arc<std::sync::Mutex<std::fs::File>>>,
+) -> JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(src).lines() {
             let Ok(line) = line else { break };
@@ -41,6 +49,9 @@ fn pump<R: std::io::Read + Send + 'static>(name: String, src: R, to_stderr: bool
                 let _ = writeln!(std::io::stderr(), "[{name}] {line}");
             } else {
                 let _ = writeln!(std::io::stdout(), "[{name}] {line}");
+            }
+            if let Some(Ok(mut f)) = log.as_ref().map(|l| l.lock()) {
+                let _ = writeln!(f, "{line}");
             }
         }
     })
@@ -62,12 +73,21 @@ impl Children {
             .stderr(Stdio::piped())
             .spawn()
             .with_context(|| format!("starting {name} ({})", path.display()))?;
+        let log = self.log_dir.as_ref().and_then(|d| {
+            let _ = std::fs::create_dir_all(d);
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(d.join(format!("{name}.log")))
+                .ok()
+                .map(|f| std::sync::Arc::new(std::sync::Mutex::new(f)))
+        });
         let mut pumps = Vec::new();
         if let Some(o) = child.stdout.take() {
-            pumps.push(pump(name.to_string(), o, false));
+            pumps.push(pump(name.to_string(), o, false, log.clone()));
         }
         if let Some(e) = child.stderr.take() {
-            pumps.push(pump(name.to_string(), e, true));
+            pumps.push(pump(name.to_string(), e, true, log));
         }
         self.procs.push(Proc { name: name.to_string(), child, pumps, status: None });
         Ok(())

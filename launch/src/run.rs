@@ -277,6 +277,7 @@ fn record_run(
     };
     let mut sup = Supervisor::new(scenario)?;
     let mut children = Children::default();
+    children.log_dir = Some(dir.join("logs"));
     let mut expected: Vec<(EventId, String)> = vec![(ready_id(Role::Plant), "plant".into())];
     expected.push((ready_id(Role::Sensor), "sensor".into()));
     children.spawn("plant", "plant", &common(&[]))?;
