@@ -221,3 +221,25 @@ fn export_reads_a_log_back_and_reports_where_a_damaged_one_breaks() {
     assert!(rows > 3 * 100 && rows < 3 * 401, "{rows} rows exported");
     assert_eq!(rows % 3, 0);
 }
+
+#[test]
+fn top_shows_a_live_run() {
+    let _x = exclusive();
+    let dir = Scratch::new("top");
+    let out = dir.path().join("run");
+    let l = Launch::start(&run_args("paper-part3", "realtime", &["duration=20"]), &out);
+    assert!(l.wait_for(Duration::from_secs(60), |l| {
+        std::fs::metadata(l.out.join("flight.log")).is_ok_and(|m| m.len() > 20_000)
+    }));
+    let id = l.run_id().unwrap();
+    let o = formation(&["top", &id, "--once", "0.6"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let screen = String::from_utf8_lossy(&o.stdout);
+    for want in
+        ["formation top", &id, "ticks/s", "IOAA", "leader", "f1", "f2", "alive", "dev (m)", "missed", "rejected", "φ ="]
+    {
+        assert!(screen.contains(want), "`{want}` missing from\n{screen}");
+    }
+    let o = formation(&["top", "no-such-run"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+}

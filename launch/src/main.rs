@@ -7,6 +7,7 @@ mod export;
 mod plot;
 mod report;
 mod run;
+mod top;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -117,6 +118,18 @@ enum Command {
         /// Print nothing but the table.
         #[arg(long, short)]
         quiet: bool,
+    },
+    /// Watch a running system: each robot's state (alive / lost / gone), pose, formation error,
+    /// command, deadline misses and rejected commands, the IOAA mode and φ/l, the tick rate.
+    ///
+    /// It subscribes to the run's services (never publishes), so the 100 Hz loop does not notice
+    /// it. Quit with q or Ctrl-C; the terminal is restored.
+    Top {
+        /// The run id (the only running one if omitted).
+        run_id: Option<String>,
+        /// Print one text frame after watching this many seconds, and exit (for scripts).
+        #[arg(long, value_name = "S")]
+        once: Option<f64>,
     },
     /// Run a scenario in this one process and write trajectory.csv, summary.json,
     /// scenario.toml and the figures (see `plot`).
@@ -311,6 +324,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 anyhow::bail!("{} is damaged; exported what came before the damage", log.display());
             }
             Ok(())
+        }
+        Command::Top { run_id, once } => {
+            let id = top::pick_run(run_id.as_deref()).map_err(|e| BadInput(format!("{e:#}")))?;
+            let once = once.map(|s| std::time::Duration::from_secs_f64(s.clamp(0.0, 3600.0)));
+            top::top(&id, once)
         }
         Command::Sim { scenario, out, set, quiet, no_plots } => sim(&scenario, &out, &set, quiet, no_plots),
         Command::Plot { run_dir, out, format } => {

@@ -1,0 +1,294 @@
+//! `formation top`: a live view of a running system, refreshed a few times a second, read from
+//! the run's own services (it subscribes like any other process and never publishes, so the
+//! 100 Hz loop does not notice it).
+
+use anyhow::{Context, bail};
+use iceoryx2::prelude::*;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::text::Line;
+use ratatui::widgets::{Block, Borders, Paragraph, Row, Table};
+use shared::ioaa::IoaaMode;
+use shared::messages::{LeaderState, MAX_ROBOTS, Record};
+use shared::transport::{self, Inlet, Timer, Topic};
+use std::time::{Duration, Instant};
+
+/// What the view shows, gathered from the run's services.
+#[derive(Debug, Clone)]
+pub struct TopState {
+    /// The run id.
+    pub run_id: String,
+    /// Robot names (leader, f1, …).
+    pub names: Vec<String>,
+    /// Latest record, if any.
+    pub record: Option<Box<Record>>,
+    /// Latest leader state, if any.
+    pub leader: Option<Box<LeaderState>>,
+    /// Ticks per second over the last refresh.
+    pub tick_rate: f64,
+    /// Per robot: deadline misses, rejected commands, ticks lost, restarts seen.
+    pub misses: Vec<u64>,
+    /// See `misses`.
+    pub rejected: Vec<u64>,
+    /// See `misses`.
+    pub lost_ticks: Vec<u64>,
+    /// Processes whose node is alive (by name).
+    pub alive: Vec<String>,
+}
+
+impl TopState {
+    fn absorb(&mut self, r: &Record) {
+        let n = (r.robots as usize).min(MAX_ROBOTS);
+        if self.names.len() != n {
+            self.names = std::iter::once("leader".to_string()).chain((1..n).map(|i| format!("f{i}"))).collect();
+            self.misses = vec![0; n];
+            self.rejected = vec![0; n];
+            self.lost_ticks = vec![0; n];
+        }
+        for i in 0..n {
+            let s = r.status[i];
+            self.misses[i] += u64::from(s & Record::MISSED != 0);
+            self.rejected[i] += u64::from(s & Record::REJECTED != 0);
+            self.lost_ticks[i] += u64::from(s & Record::LOST != 0);
+        }
+    }
+}
+
+/// Draws one frame.
+pub fn render(f: &mut Frame, s: &TopState) {
+    let [head, robots, shape, foot] =
+        Layout::vertical([Constraint::Length(3), Constraint::Min(5), Constraint::Length(6), Constraint::Length(1)])
+            .areas(f.area());
+    let (tick, t) = s.record.as_ref().map_or((0, 0.0), |r| (r.tick, r.tick as f64 * 0.01));
+    let mode = s.leader.as_ref().map_or("-".to_string(), |l| IoaaMode(l.mode).to_string());
+    let procs = ["plant", "sensor"]
+        .iter()
+        .map(|p| format!("{p}: {}", if s.alive.iter().any(|a| a == p) { "alive" } else { "gone" }));
+    let head_text = format!(
+        "run {}  tick {tick} (t ≈ {t:.2} s)  {:.0} ticks/s  IOAA: {mode}  {}",
+        s.run_id,
+        s.tick_rate,
+        procs.collect::<Vec<_>>().join("  ")
+    );
+    f.render_widget(
+        Paragraph::new(head_text).block(Block::default().borders(Borders::ALL).title(" formation top ")),
+        head,
+    );
+    let rows = s.names.iter().enumerate().map(|(i, name)| {
+        let (pose, dev, cmd, lost) = match &s.record {
+            Some(r) if i < r.robots as usize => {
+                let row = &r.rows[i];
+                let p = row.truth;
+                let c = &row.command;
+                let dev = (p[0] - c.desired[0]).hypot(p[1] - c.desired[1]);
+                (
+                    format!("{:7.2} {:7.2} {:6.2}", p[0], p[1], p[2]),
+                    format!("{dev:.3}"),
+                    format!("{:5.2} {:6.2}", c.u[0], c.u[1]),
+                    r.status[i] & Record::LOST != 0,
+                )
+            }
+            _ => ("-".into(), "-".into(), "-".into(), false),
+        };
+        let state = if lost {
+            "LOST"
+        } else if s.alive.iter().any(|a| a == name) {
+            "alive"
+        } else {
+            "gone"
+        };
+        let style = if lost || state == "gone" { Style::default().fg(Color::Red) } else { Style::default() };
+        Row::new(vec![
+            name.clone(),
+            state.to_string(),
+            pose,
+            dev,
+            cmd,
+            s.misses.get(i).copied().unwrap_or(0).to_string(),
+            s.rejected.get(i).copied().unwrap_or(0).to_string(),
+            s.lost_ticks.get(i).copied().unwrap_or(0).to_string(),
+        ])
+        .style(style)
+    });
+    let table = Table::new(
+        rows,
+        [
+            Constraint::Length(7),
+            Constraint::Length(6),
+            Constraint::Length(24),
+            Constraint::Length(9),
+            Constraint::Length(18),
+            Constraint::Length(7),
+            Constraint::Length(9),
+            Constraint::Length(6),
+        ],
+    )
+    .header(
+        Row::new(vec![
+            "robot",
+            "state",
+            "x (m)   y (m)  θ (rad)",
+            "dev (m)",
+            "v (m/s) ω (rad/s)",
+            "missed",
+            "rejected",
+            "lost",
+        ])
+        .style(Style::default().add_modifier(Modifier::BOLD)),
+    )
+    .block(Block::default().borders(Borders::ALL).title(" robots (true pose, formation error, applied command) "));
+    f.render_widget(table, robots);
+    let shape_lines: Vec<Line> = match &s.leader {
+        Some(l) => (0..(l.followers as usize).min(4))
+            .map(|i| {
+                let w = &l.slots[i];
+                Line::from(format!(
+                    "f{}: l = {:.3} m (target {:.3})   φ = {:.3} rad (target {:.3})",
+                    i + 1,
+                    w.l,
+                    w.target_l,
+                    w.phi,
+                    w.target_phi
+                ))
+            })
+            .collect(),
+        None => vec![Line::from("no leader state yet")],
+    };
+    f.render_widget(
+        Paragraph::new(shape_lines).block(Block::default().borders(Borders::ALL).title(" formation shape (φ, l) ")),
+        shape,
+    );
+    f.render_widget(Paragraph::new("q or Ctrl-C: quit"), foot);
+}
+
+/// The run to attach to: `run_id`, or the only one running.
+pub fn pick_run(run_id: Option<&str>) -> anyhow::Result<String> {
+    if let Some(id) = run_id {
+        transport::check_run_id(id)?;
+        if !transport::root_dir(id).exists() {
+            bail!("no run {id} is running (nothing under {})", transport::root_dir(id).display());
+        }
+        return Ok(id.to_string());
+    }
+    let mut ids: Vec<String> = std::fs::read_dir(transport::RUN_ROOT)
+        .map(|rd| {
+            rd.flatten().filter(|e| e.path().is_dir()).map(|e| e.file_name().to_string_lossy().to_string()).collect()
+        })
+        .unwrap_or_default();
+    ids.sort();
+    match ids.len() {
+        0 => bail!("no run is running (nothing under {})", transport::RUN_ROOT),
+        1 => Ok(ids.remove(0)),
+        _ => bail!("{} runs are running ({}); name one: formation top RUN_ID", ids.len(), ids.join(", ")),
+    }
+}
+
+/// Attaches to `run_id` and shows it until q / Ctrl-C; with `once`, prints one text frame
+/// after `once` of watching and returns.
+pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
+    let config = transport::config(run_id)?;
+    let node = transport::node(&config, &format!("top-{}", std::process::id()))?;
+    let records = Inlet::<Record>::open(&node, &Topic::Record).context("attaching to the run's records")?;
+    let leader = Inlet::<LeaderState>::open(&node, &Topic::Leader).context("attaching to the leader state")?;
+    let timer = Timer::new()?;
+    timer.every(Duration::from_millis(200))?;
+    let ws = transport::waitset()?;
+    let _g = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let mut s = TopState {
+        run_id: run_id.to_string(),
+        names: Vec::new(),
+        record: None,
+        leader: None,
+        tick_rate: 0.0,
+        misses: Vec::new(),
+        rejected: Vec::new(),
+        lost_ticks: Vec::new(),
+        alive: Vec::new(),
+    };
+    let mut last = (Instant::now(), None::<u64>);
+    let start = Instant::now();
+    let mut buf = Box::new(Record::ZERO);
+    let mut lbuf = Box::new(LeaderState::ZERO);
+    let mut refresh = |s: &mut TopState| -> anyhow::Result<()> {
+        timer.ack();
+        records.drain_events()?;
+        leader.drain_events()?;
+        records.for_each(|r| {
+            *buf = *r;
+            s.absorb(&buf);
+        })?;
+        if buf.robots > 0 {
+            s.record = Some(buf.clone());
+        }
+        if leader.latest(&mut lbuf)? {
+            s.leader = Some(lbuf.clone());
+        }
+        let now = Instant::now();
+        if let (Some(prev), Some(r)) = (last.1, &s.record) {
+            let dt = now.duration_since(last.0).as_secs_f64();
+            if dt > 0.0 {
+                s.tick_rate = (r.tick.saturating_sub(prev)) as f64 / dt;
+            }
+        }
+        last = (now, s.record.as_ref().map(|r| r.tick));
+        s.alive.clear();
+        let _ = Node::<transport::Ipc>::list(&config, |state| {
+            if let NodeState::Alive(v) = state {
+                use iceoryx2::node::NodeView;
+                if let Some(d) = v.details() {
+                    s.alive.push(d.name().to_string());
+                }
+            }
+            CallbackProgression::Continue
+        });
+        Ok(())
+    };
+    if let Some(watch) = once {
+        let mut failure = None;
+        transport::wait_and_process(&ws, |_| {
+            if let Err(e) = refresh(&mut s) {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            if start.elapsed() >= watch { CallbackProgression::Stop } else { CallbackProgression::Continue }
+        })?;
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let backend = ratatui::backend::TestBackend::new(120, 24);
+        let mut term = ratatui::Terminal::new(backend).context("test terminal")?;
+        term.draw(|f| render(f, &s)).context("drawing")?;
+        let buffer = term.backend().buffer().clone();
+        for y in 0..buffer.area.height {
+            let line: String = (0..buffer.area.width).map(|x| buffer[(x, y)].symbol().to_string()).collect();
+            println!("{}", line.trim_end());
+        }
+        return Ok(());
+    }
+    let mut term = ratatui::init();
+    let mut failure = None;
+    let r = transport::wait_and_process(&ws, |_| {
+        use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
+        if let Err(e) = refresh(&mut s) {
+            failure = Some(e);
+            return CallbackProgression::Stop;
+        }
+        if let Err(e) = term.draw(|f| render(f, &s)) {
+            failure = Some(e.into());
+            return CallbackProgression::Stop;
+        }
+        while event::poll(Duration::ZERO).unwrap_or(false) {
+            if let Ok(Event::Key(k)) = event::read() {
+                let ctrl_c = k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+                if k.code == KeyCode::Char('q') || ctrl_c {
+                    return CallbackProgression::Stop;
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    ratatui::restore();
+    r?;
+    failure.map_or(Ok(()), Err)
+}
