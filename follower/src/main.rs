@@ -140,7 +140,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 // The leader's state of this tick is here: normal control.
                 waiting = None;
                 if leader_lost {
-                    eprintln!("{name}: the leader is back at tick {k}");
+                    tracing::info!("{name}: the leader is back at tick {k}");
                     leader_lost = false;
                     ctrl.resume_leader(&Pose::from(l.z));
                 }
@@ -180,7 +180,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
             };
             if !leader_lost && lost {
-                eprintln!("{name}: the leader is lost at tick {k}; coming to a safe stop");
+                tracing::warn!("{name}: the leader is lost at tick {k}; coming to a safe stop");
                 leader_lost = true;
             }
             if leader_lost && !resume {

@@ -227,6 +227,7 @@ impl From<ScenarioError> for BadInput {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     shared::process::quiet_iceoryx();
+    shared::process::init_logging("formation");
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

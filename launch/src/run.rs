@@ -200,7 +200,7 @@ impl Supervisor {
                 }
             };
             if !name.is_empty() && children.signal(&name, sig) {
-                eprintln!("formation: t = {t:.2} s: injected {kind} into {name}");
+                tracing::warn!("t = {t:.2} s: injected {kind} into {name}");
                 self.log.push(FaultRecord { robot: name, kind: kind.to_string(), at: t });
             }
             self.injections[i].1 = match time {
@@ -212,7 +212,7 @@ impl Supervisor {
 
     /// A child ended at run time `t`: note it and maybe schedule its restart.
     fn exited(&mut self, name: &str, status: std::process::ExitStatus, t: f64) -> anyhow::Result<()> {
-        eprintln!("formation: t = {t:.2} s: {name} ended ({status})");
+        tracing::warn!("t = {t:.2} s: {name} ended ({status})");
         self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
         let n = self.restarts.entry(name.to_string()).or_default();
         let restart = self.policy.restart == shared::faults::RestartPolicy::OnFailure
@@ -414,7 +414,7 @@ fn record_run(
                     };
                     extra.extend(sup.extra_args(&name));
                     children.spawn(&name, bin, &common(&extra))?;
-                    eprintln!("formation: t = {now_t:.2} s: restarted {name}");
+                    tracing::info!("t = {now_t:.2} s: restarted {name}");
                     sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
                 }
                 for f in sup.log.drain(..) {

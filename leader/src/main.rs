@@ -80,7 +80,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 if *was != (*now != 0) {
                     *was = *now != 0;
                     let state = if *was { "lost (the plant is braking it)" } else { "back" };
-                    eprintln!("leader: f{r} is {state} at tick {k}");
+                    tracing::warn!("leader: f{r} is {state} at tick {k}");
                 }
             }
             s.get(0, &mut readings);

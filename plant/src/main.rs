@@ -130,7 +130,7 @@ impl Loop {
             a.phi = r.phi;
         }
         self.k = last.tick + 1;
-        eprintln!("plant: resuming at tick {} from {}", self.k, log.display());
+        tracing::info!("plant: resuming at tick {} from {}", self.k, log.display());
         Ok(())
     }
 
@@ -172,7 +172,7 @@ impl Loop {
     fn lose(&mut self, r: usize, why: &str) {
         if !self.lost[r] {
             self.lost[r] = true;
-            eprintln!("plant: {} lost at tick {} ({why}); braking it", self.names[r], self.k);
+            tracing::warn!("plant: {} lost at tick {} ({why}); braking it", self.names[r], self.k);
         }
     }
 
@@ -217,7 +217,7 @@ impl Loop {
             match fresh {
                 Some(c) if self.valid(&c) => {
                     if self.lost[r] {
-                        eprintln!("plant: {} is back at tick {k}", self.names[r]);
+                        tracing::info!("plant: {} is back at tick {k}", self.names[r]);
                     }
                     self.lost[r] = false;
                     self.misses[r] = 0;

@@ -30,6 +30,7 @@ impl RunArgs {
 /// Runs `f` and maps its result to the exit code, printing the error chain as `NAME: error: …`.
 pub fn main_with(name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> ExitCode {
     quiet_iceoryx();
+    init_logging(name);
     match f() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -43,4 +44,20 @@ pub fn main_with(name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> ExitCode
 /// builds its run's config in code); show only errors unless `IOX2_LOG_LEVEL` says otherwise.
 pub fn quiet_iceoryx() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// Logs through `tracing` to stderr: `RUST_LOG` filters (default `info`); each line names the
+/// process (the launcher also copies it to the run directory's `logs/<name>.log`).
+pub fn init_logging(name: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .without_time()
+        .with_target(false)
+        .with_level(true)
+        .try_init();
+    tracing::debug!("{name} logging through tracing");
 }
