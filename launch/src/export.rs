@@ -1,9 +1,10 @@
 //! `formation export`: a flight log back to `trajectory.csv` + `summary.json`, or to one JSON
-//! document, as far as the log is readable.
+//! document, or to an MCAP file (see [`crate::mcap_export`]), as far as the log is readable.
 
 use anyhow::Context;
 use shared::flightlog::{self, EndRecord, LogDamage, LogRecord};
 use shared::record::Summary;
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -24,6 +25,8 @@ pub struct ExportReport {
     pub damage: Option<LogDamage>,
     /// The summary written as `summary.json`, when CSV output was requested.
     pub summary: Option<Summary>,
+    /// Messages written per MCAP topic, when MCAP output was requested.
+    pub mcap_topics: Option<BTreeMap<String, u64>>,
     /// The files written, in order.
     pub written: Vec<PathBuf>,
 }
@@ -48,6 +51,10 @@ impl fmt::Display for ExportReport {
         if let Some(s) = &self.summary {
             write!(f, "\n{}", s.human().trim_end())?;
         }
+        if let Some(topics) = &self.mcap_topics {
+            let messages: u64 = topics.values().sum();
+            write!(f, "\nMCAP: {} channels, {messages} messages", topics.len())?;
+        }
         for p in &self.written {
             write!(f, "\nwrote {}", p.display())?;
         }
@@ -56,11 +63,16 @@ impl fmt::Display for ExportReport {
 }
 
 /// Reads the flight log at `log` and writes `trajectory.csv` and `summary.json` into `csv_dir`
-/// and/or the whole log as JSON to `json`. A damaged log is exported up to the damage, which
+/// and/or the whole log as JSON to `json` and/or as MCAP to `mcap`. A damaged log is exported up to the damage, which
 /// the report gives; it is not an error. Errors: the log cannot be read, an output cannot be
-/// written, or (CSV only) the log has no usable header (the JSON, if asked for, is written
-/// first).
-pub fn export(log: &Path, csv_dir: Option<&Path>, json: Option<&Path>) -> anyhow::Result<ExportReport> {
+/// written, or (CSV and MCAP only) the log has no usable header (the JSON, if asked for, is
+/// written first, then the MCAP).
+pub fn export(
+    log: &Path,
+    csv_dir: Option<&Path>,
+    json: Option<&Path>,
+    mcap: Option<&Path>,
+) -> anyhow::Result<ExportReport> {
     let contents = flightlog::read_log(log).with_context(|| format!("cannot read flight log {}", log.display()))?;
     let mut written = Vec::new();
     if let Some(path) = json {
@@ -68,6 +80,15 @@ pub fn export(log: &Path, csv_dir: Option<&Path>, json: Option<&Path>) -> anyhow
             .with_context(|| format!("cannot export {} as JSON to {}", log.display(), path.display()))?;
         written.push(path.to_path_buf());
     }
+    let mcap_topics = match mcap {
+        Some(path) => {
+            let counts = crate::mcap_export::export_mcap(&contents, path)
+                .with_context(|| format!("cannot export {} as MCAP to {}", log.display(), path.display()))?;
+            written.push(path.to_path_buf());
+            Some(counts)
+        }
+        None => None,
+    };
     let summary = match csv_dir {
         Some(dir) => {
             let summary = flightlog::export_csv(&contents, dir)
@@ -87,6 +108,7 @@ pub fn export(log: &Path, csv_dir: Option<&Path>, json: Option<&Path>) -> anyhow
         end: contents.end().cloned(),
         damage: contents.damage,
         summary,
+        mcap_topics,
         written,
     })
 }

@@ -4,6 +4,7 @@
 
 mod children;
 mod export;
+mod mcap_export;
 mod plot;
 mod report;
 mod run;
@@ -75,11 +76,15 @@ enum Command {
         /// The flight log (a run directory's flight.log).
         log: PathBuf,
         /// Write trajectory.csv and summary.json into this directory.
-        #[arg(long, value_name = "DIR", required_unless_present = "json")]
+        #[arg(long, value_name = "DIR", required_unless_present_any = ["json", "mcap"])]
         csv: Option<PathBuf>,
         /// Write the whole log as one JSON document.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
+        /// Write an MCAP file for Foxglove (JSON channels: poses, estimates, commands, shape,
+        /// IOAA events, obstacles; log time = run time).
+        #[arg(long, value_name = "FILE")]
+        mcap: Option<PathBuf>,
     },
     /// Run random obstacle fields along a scenario's path in-process on all cores, in the
     /// paper's mode and with the safety layer, and report clearance and formation cost.
@@ -304,8 +309,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Export { log, csv, json } => {
-            let report = export::export(&log, csv.as_deref(), json.as_deref())?;
+        Command::Export { log, csv, json, mcap } => {
+            let report = export::export(&log, csv.as_deref(), json.as_deref(), mcap.as_deref())?;
             println!("{report}");
             if report.damage.is_some() {
                 anyhow::bail!("{} is damaged; exported what came before the damage", log.display());
