@@ -6,6 +6,7 @@ mod children;
 mod export;
 mod mcap_export;
 mod plot;
+mod progress;
 mod report;
 mod run;
 
@@ -13,7 +14,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use shared::scenario::{EMBEDDED, Scenario, ScenarioError, TimingMode};
 use shared::sim::Simulation;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -290,15 +291,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Some(SweepMode::Filter) => vec![SafetyMode::Filter],
             };
             let cfg = shared::sweep::SweepConfig { base, count, seed, obstacles: per_field, spread, modes, threads: 0 };
-            let show = !quiet && std::io::stderr().is_terminal();
+            let bar = progress::bar("sweep", "runs", (cfg.count * cfg.modes.len()) as u64, quiet);
             let report = shared::sweep::run_sweep(&cfg, &|done, total| {
-                if show {
-                    eprint!("\rsweep: {done}/{total} runs");
-                    if done == total {
-                        eprintln!();
-                    }
+                if let Some(bar) = &bar {
+                    bar.set_length(total as u64);
+                    bar.set_position(done as u64);
                 }
             });
+            if let Some(bar) = bar {
+                bar.finish_and_clear();
+            }
             print!("{}", report.table());
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&report).context("encoding the sweep")?;
@@ -352,22 +354,18 @@ fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool, no_plots:
     let csv_path = out.join("trajectory.csv");
     let file = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
     let mut csv = BufWriter::with_capacity(1 << 20, file);
-    let show_progress = !quiet && std::io::stderr().is_terminal();
-    let mut last_pct = u64::MAX;
+    let bar = progress::bar(&scenario.name, "ticks", scenario.ticks(), quiet);
     let summary = Simulation::new(&scenario)
         .run(&mut csv, |k, n| {
-            if show_progress {
-                let pct = k * 100 / n.max(1);
-                if pct != last_pct {
-                    last_pct = pct;
-                    eprint!("\r{}: tick {k}/{n} ({pct}%)", scenario.name);
-                    if k == n {
-                        eprintln!();
-                    }
-                }
+            if let Some(bar) = &bar {
+                bar.set_length(n);
+                bar.set_position(k);
             }
         })
         .with_context(|| format!("writing {}", csv_path.display()))?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
     csv.flush().with_context(|| format!("writing {}", csv_path.display()))?;
     let summary_path = out.join("summary.json");
     let json = serde_json::to_string_pretty(&summary).context("encoding summary.json")?;

@@ -14,7 +14,6 @@ use shared::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
 use shared::scenario::Scenario;
 use shared::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -348,7 +347,7 @@ fn record_run(
     let mut rec =
         Recorder { log, frame: None, pending: BTreeMap::new(), ticks: 0, last_tick: None, lost: 0, done: false };
     let total = scenario.ticks() + 1;
-    let show = !quiet && std::io::stderr().is_terminal();
+    let bar = crate::progress::bar(&scenario.name, "ticks", total, quiet);
     let started = Instant::now();
     start.notify().map_err(transport::err("notify start"))?;
     timer.every(Duration::from_millis(10))?;
@@ -419,9 +418,9 @@ fn record_run(
                 for f in sup.log.drain(..) {
                     rec.log.write(&LogRecord::Fault(f))?;
                 }
-                if show && last_progress.elapsed() >= Duration::from_millis(100) {
+                if let Some(bar) = bar.as_ref().filter(|_| last_progress.elapsed() >= Duration::from_millis(100)) {
                     last_progress = Instant::now();
-                    eprint!("\r{}: tick {}/{} ", scenario.name, rec.ticks, total);
+                    bar.set_position(rec.ticks);
                 }
             }
             Ok(())
@@ -437,8 +436,8 @@ fn record_run(
     })
     .map_err(transport::err("recording the run"));
     drop((g_rec, g_ev, g_timer));
-    if show {
-        eprintln!();
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
     }
     let wall = started.elapsed().as_secs_f64();
     let (completed, reason) = match (&result, &failure) {
