@@ -24,6 +24,15 @@ impl Drop for Namespace {
     }
 }
 
+/// A file removed when dropped.
+pub struct TempFile(pub std::path::PathBuf);
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 /// What one floor run measured.
 #[derive(Debug, Clone)]
 pub struct FloorOutcome {
@@ -40,6 +49,12 @@ pub struct FloorOutcome {
     pub total_cpu_s: f64,
     /// No record came for the stall time: the run was stopped; `ticks` is how far it got.
     pub stalled: bool,
+    /// The plant's loop-closure latency (none if the run stalled).
+    pub latency: Option<shared::latency::Latency>,
+    /// VmRSS of the roles and this process after the last tick (kB).
+    pub rss_kb_total: u64,
+    /// The run's /dev/shm files after the last tick (bytes).
+    pub shm_bytes: u64,
 }
 
 /// Runs one floor run of `ticks` ticks with `followers` followers; `exe` is this executable. A
@@ -66,7 +81,17 @@ pub fn run(
     let mut cpu = r.cpu;
     cpu.push(("recorder".to_string(), r.recorder_cpu_s));
     let total_cpu_s = children1 - children0 + r.recorder_cpu_s;
-    Ok(FloorOutcome { run_id, ticks: r.ticks, wall_s: r.wall_s, cpu, total_cpu_s, stalled: r.stalled })
+    Ok(FloorOutcome {
+        run_id,
+        ticks: r.ticks,
+        wall_s: r.wall_s,
+        cpu,
+        total_cpu_s,
+        stalled: r.stalled,
+        latency: r.latency,
+        rss_kb_total: r.rss_kb_total,
+        shm_bytes: r.shm_bytes,
+    })
 }
 
 /// What [`record`] returns.
@@ -76,6 +101,9 @@ struct Recorded {
     cpu: Vec<(String, f64)>,
     recorder_cpu_s: f64,
     stalled: bool,
+    latency: Option<shared::latency::Latency>,
+    rss_kb_total: u64,
+    shm_bytes: u64,
 }
 
 /// Spawns the roles, records the run and reaps them.
@@ -96,6 +124,8 @@ fn record(
     let ready = transport::listener(&node, events::READY)?;
     let start = transport::notifier(&node, events::START)?;
     let timer = Timer::new()?;
+    let latency_path = std::env::temp_dir().join(format!("formation-floor-{run_id}-latency.json"));
+    let _latency_file = TempFile(latency_path.clone());
 
     let common = |role: RoleKind, index: usize| -> Vec<String> {
         [
@@ -116,7 +146,9 @@ fn record(
     };
     let mut children = Children::default();
     let mut expected: Vec<(EventId, String)> = Vec::new();
-    children.spawn("plant", exe, &common(RoleKind::Plant, 0))?;
+    let mut plant_args = common(RoleKind::Plant, 0);
+    plant_args.extend(["--latency-file".to_string(), latency_path.display().to_string()]);
+    children.spawn("plant", exe, &plant_args)?;
     expected.push((ready_id(Role::Plant), "plant".into()));
     children.spawn("sensor", exe, &common(RoleKind::Sensor, 0))?;
     expected.push((ready_id(Role::Sensor), "sensor".into()));
@@ -249,9 +281,22 @@ fn record(
     let hz = procs::clock_ticks();
     let cpu =
         children.procs.iter().map(|p| (p.name.clone(), procs::proc_cpu_s(p.pid(), hz).unwrap_or(f64::NAN))).collect();
+    let rss_kb_total = children.procs.iter().filter_map(|p| procs::rss_kb(p.pid())).sum::<u64>()
+        + procs::rss_kb(std::process::id()).unwrap_or(0);
+    let shm_bytes = procs::shm_bytes(run_id);
     let st = children.stop_all(Duration::from_secs(3));
     if !stalled {
         procs::check_statuses(&st)?;
     }
-    Ok(Recorded { wall_s: wall, ticks: got, cpu, recorder_cpu_s: recorder_cpu, stalled })
+    let latency = if stalled { None } else { Some(shared::latency::Latency::read(&latency_path)?) };
+    Ok(Recorded {
+        wall_s: wall,
+        ticks: got,
+        cpu,
+        recorder_cpu_s: recorder_cpu,
+        stalled,
+        latency,
+        rss_kb_total,
+        shm_bytes,
+    })
 }

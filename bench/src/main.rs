@@ -9,6 +9,7 @@
 //! alternately and prints the ticks per second of both and their ratio.
 
 mod floor;
+mod measure;
 mod procs;
 mod real;
 mod roles;
@@ -32,40 +33,62 @@ use std::time::Duration;
 /// seconds of every process, the medians and the ratio real/floor of the per-tick time.
 #[derive(Debug, Parser)]
 #[command(name = "formation-floor", version, about, long_about)]
-struct Cli {
+pub(crate) struct Cli {
     /// Ticks of each floor run.
     #[arg(long, default_value_t = 20000, value_name = "T")]
-    ticks: u64,
+    pub(crate) ticks: u64,
     /// Followers of the floor (the real run has paper-part3's two).
     #[arg(long, default_value_t = 2, value_name = "N")]
-    followers: usize,
+    pub(crate) followers: usize,
     /// Simulated seconds of each real run (`--set duration=D`); default T × 0.01 s, i.e. T + 1
     /// ticks.
     #[arg(long, value_name = "D")]
-    duration: Option<f64>,
+    pub(crate) duration: Option<f64>,
     /// Runs of each kind, interleaved floor, real, floor, real, ….
     #[arg(long, default_value_t = 3, value_name = "R")]
-    repeat: usize,
+    pub(crate) repeat: usize,
     /// Skip the real system.
     #[arg(long)]
-    floor_only: bool,
+    pub(crate) floor_only: bool,
     /// Seconds the floor's processes have to come up.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
-    startup_timeout: f64,
+    pub(crate) startup_timeout: f64,
     /// Seconds without progress after which a run counts as stalled (deadlocked) and is stopped:
     /// no record (floor) or no CPU time used by any process of the run (real). Stalled runs are
     /// listed, left out of the medians, and make the exit status 1.
     #[arg(long, default_value_t = 5.0, value_name = "S")]
-    stall: f64,
+    pub(crate) stall: f64,
+    /// Loop-closure latency instead of throughput: HDR histograms of the time from the plant
+    /// publishing tick k until every command of tick k is back, for `loop` (the real system,
+    /// `plant --latency-histogram`) and `floor`; prints p50/p90/p99/p99.9/max and loop/floor.
+    #[arg(long)]
+    pub(crate) latency: bool,
+    /// Scaling: for each follower count of `--followers-list`, lockstep ticks/s, loop p99, CPU %,
+    /// RSS and shared memory of the floor and of the real system (paper-part1 with N followers
+    /// on a wedge).
+    #[arg(long)]
+    pub(crate) scaling: bool,
+    /// Follower counts of `--scaling` (1 to 64).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", value_name = "N,N,...")]
+    pub(crate) followers_list: Vec<usize>,
+    /// Small and fast (a smoke test): 300 ticks, one run each, `--followers-list 1,2`.
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Also write the results as JSON to FILE (`--latency`, `--scaling`).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) json: Option<std::path::PathBuf>,
     /// Internal: run as one of the floor's processes.
     #[arg(long, hide = true, value_enum)]
-    role: Option<RoleKind>,
+    pub(crate) role: Option<RoleKind>,
     /// Internal: the floor run's namespace.
     #[arg(long, hide = true)]
-    run_id: Option<String>,
+    pub(crate) run_id: Option<String>,
+    /// Internal: where the plant role writes its latency histogram.
+    #[arg(long, hide = true)]
+    pub(crate) latency_file: Option<std::path::PathBuf>,
     /// Internal: the robot index of a follower role.
     #[arg(long, hide = true, default_value_t = 0)]
-    index: usize,
+    pub(crate) index: usize,
 }
 
 fn main() -> ExitCode {
@@ -74,10 +97,20 @@ fn main() -> ExitCode {
         let name = format!("formation-floor {}", kind.as_str());
         return shared::process::main_with(&name, || {
             let run_id = cli.run_id.clone().context("--role needs --run-id")?;
-            roles::run(kind, &RoleArgs { run_id, index: cli.index, followers: cli.followers, ticks: cli.ticks })
+            roles::run(
+                kind,
+                &RoleArgs {
+                    run_id,
+                    index: cli.index,
+                    followers: cli.followers,
+                    ticks: cli.ticks,
+                    latency_file: cli.latency_file.clone(),
+                },
+            )
         });
     }
-    match bench(&cli) {
+    let r = if cli.latency || cli.scaling { measure::main(&cli) } else { bench(&cli) };
+    match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("formation-floor: error: {e:#}");
@@ -88,12 +121,12 @@ fn main() -> ExitCode {
 
 /// One row of the table.
 struct Row {
-    name: String,
-    ticks: u64,
-    wall_s: f64,
-    cpu: Vec<(String, f64)>,
-    total_cpu_s: f64,
-    stalled: bool,
+    pub(crate) name: String,
+    pub(crate) ticks: u64,
+    pub(crate) wall_s: f64,
+    pub(crate) cpu: Vec<(String, f64)>,
+    pub(crate) total_cpu_s: f64,
+    pub(crate) stalled: bool,
 }
 
 impl Row {
@@ -186,7 +219,7 @@ fn bench(cli: &Cli) -> anyhow::Result<()> {
             stalled: f.stalled,
         });
         if !cli.floor_only {
-            let r = real::run(&bin_dir, duration, n, stall)?;
+            let r = real::run(&bin_dir, "paper-part3", duration, n, stall, false)?;
             if r.stalled {
                 println!(
                     "real {n}: STALLED after {} recorded ticks: no process used CPU for {:?}, all blocked (run {})",

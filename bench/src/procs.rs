@@ -216,6 +216,24 @@ pub fn thread_cpu_s() -> anyhow::Result<f64> {
     usage_s(UsageWho::RUSAGE_THREAD)
 }
 
+/// VmRSS of `pid` from `/proc/<pid>/status` (kB), if it is alive.
+pub fn rss_kb(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    text.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.split_whitespace().next()?.parse().ok())
+}
+
+/// Total size of the run's files in `/dev/shm` (bytes): shared memory in use.
+pub fn shm_bytes(run_id: &str) -> u64 {
+    let pre = shared::transport::prefix(run_id);
+    std::fs::read_dir("/dev/shm").map_or(0, |rd| {
+        rd.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&pre))
+            .filter_map(|e| e.metadata().ok())
+            .map(|m| m.len())
+            .sum()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -33,6 +33,12 @@ pub struct RealOutcome {
     pub total_cpu_s: f64,
     /// The run stopped making progress and was terminated; `ticks` is how far it got.
     pub stalled: bool,
+    /// The plant's loop-closure latency (with `latency`, unless stalled).
+    pub latency: Option<shared::latency::Latency>,
+    /// The largest sum of VmRSS of `formation` and its children seen in one sample (kB).
+    pub rss_kb_total: u64,
+    /// The largest total size of the run's /dev/shm files seen in one sample (bytes).
+    pub shm_bytes: u64,
 }
 
 /// A directory removed when dropped.
@@ -52,6 +58,10 @@ struct Samples {
     formation_with_children: f64,
     /// The run made no progress for the stall time and was terminated.
     stalled: bool,
+    /// Largest VmRSS sum of formation and its children in one sample (kB).
+    rss_kb_max: u64,
+    /// Largest /dev/shm use of the run in one sample (bytes).
+    shm_max: u64,
 }
 
 /// Whether `label` names a process of the run.
@@ -72,8 +82,9 @@ fn signal(pid: u32, sig: Signal) {
 /// they are alive, the run is stuck (every process blocked in its WaitSet): `formation` gets
 /// SIGTERM (it then stops its children and writes its partial results), and if it is still
 /// there `stall` later, it and its children get SIGKILL.
-fn sample(pid: u32, stall: Duration, stop: &mpsc::Receiver<()>) -> Samples {
+fn sample(pid: u32, out: &Path, stall: Duration, stop: &mpsc::Receiver<()>) -> Samples {
     let hz = procs::clock_ticks();
+    let mut run_id: Option<String> = None;
     let mut s = Samples::default();
     let mut last_sum = f64::NAN;
     let mut last_change = Instant::now();
@@ -96,6 +107,14 @@ fn sample(pid: u32, stall: Duration, stop: &mpsc::Receiver<()>) -> Samples {
             }
             if !kids.is_empty() && terminated_at.is_none() {
                 s.formation_with_children = c;
+            }
+            let rss: u64 = std::iter::once(pid).chain(kids.iter().copied()).filter_map(procs::rss_kb).sum();
+            s.rss_kb_max = s.rss_kb_max.max(rss);
+            if run_id.is_none() {
+                run_id = std::fs::read_to_string(out.join("run-id")).ok().map(|t| t.trim().to_string());
+            }
+            if let Some(id) = &run_id {
+                s.shm_max = s.shm_max.max(procs::shm_bytes(id));
             }
             if kids.is_empty() || sum != last_sum {
                 last_sum = sum;
@@ -125,18 +144,66 @@ pub fn bin_dir() -> anyhow::Result<PathBuf> {
     exe.parent().map(Path::to_path_buf).context("formation-floor has no directory")
 }
 
-/// Runs the real system once for `duration` simulated seconds; a run that makes no progress
-/// for `stall` is terminated and reported as stalled.
-pub fn run(bin_dir: &Path, duration: f64, n: usize, stall: Duration) -> anyhow::Result<RealOutcome> {
-    let formation = bin_dir.join("formation");
-    anyhow::ensure!(
-        formation.exists(),
-        "{} is missing: build the workspace (`cargo build --release --workspace`)",
-        formation.display()
-    );
+/// The binaries `formation run` starts, next to `formation`.
+const PROCESS_BINARIES: [&str; 4] = ["formation", "leader", "follower", "obstacle-sensor"];
+
+/// A copy of the binary directory in which `plant` is a script that runs the real plant with
+/// `--latency-histogram FILE` (`formation run` starts the processes next to its own
+/// executable, and `/proc/self/exe` of a hard link is the link). Removed when dropped.
+struct LatencyBinDir {
+    dir: TempDir,
+    histogram: PathBuf,
+}
+
+impl LatencyBinDir {
+    fn new(bin_dir: &Path, n: usize) -> anyhow::Result<Self> {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = TempDir(bin_dir.join(format!(".formation-floor-{}-bin{n}", std::process::id())));
+        let _ = std::fs::remove_dir_all(&dir.0);
+        std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
+        for b in PROCESS_BINARIES {
+            let from = bin_dir.join(b);
+            let to = dir.0.join(b);
+            if std::fs::hard_link(&from, &to).is_err() {
+                std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+            }
+        }
+        let histogram = dir.0.join("latency.json");
+        let plant = bin_dir.join("plant");
+        anyhow::ensure!(plant.exists(), "{} is missing", plant.display());
+        let quote = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', "'\\''"));
+        let script = format!("#!/bin/sh\nexec {} --latency-histogram {} \"$@\"\n", quote(&plant), quote(&histogram));
+        let path = dir.0.join("plant");
+        std::fs::write(&path, script).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755))?;
+        Ok(Self { dir, histogram })
+    }
+}
+
+/// Runs the real system once for `duration` simulated seconds on `scenario` (a name or a
+/// file); a run that makes no progress for `stall` is terminated and reported as stalled. With
+/// `latency`, the plant measures the loop-closure latency (see [`LatencyBinDir`]).
+pub fn run(
+    bin_dir: &Path,
+    scenario: &str,
+    duration: f64,
+    n: usize,
+    stall: Duration,
+    latency: bool,
+) -> anyhow::Result<RealOutcome> {
+    for b in PROCESS_BINARIES.iter().chain(&["plant"]) {
+        let p = bin_dir.join(b);
+        anyhow::ensure!(
+            p.exists(),
+            "{} is missing: build the workspace (`cargo build --release --workspace`)",
+            p.display()
+        );
+    }
+    let wrapped = if latency { Some(LatencyBinDir::new(bin_dir, n)?) } else { None };
+    let formation = wrapped.as_ref().map_or_else(|| bin_dir.join("formation"), |w| w.dir.0.join("formation"));
     let dir = TempDir(std::env::temp_dir().join(format!("formation-floor-{}-real{n}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir.0);
-    let args: Vec<String> = ["run", "paper-part3", "--mode", "lockstep", "--quiet", "--set"]
+    let args: Vec<String> = ["run", scenario, "--mode", "lockstep", "--quiet", "--no-plots", "--set"]
         .iter()
         .map(|s| s.to_string())
         .chain([format!("duration={duration}"), "--out".to_string(), dir.0.display().to_string()])
@@ -147,7 +214,8 @@ pub fn run(bin_dir: &Path, duration: f64, n: usize, stall: Duration) -> anyhow::
     children.spawn("formation", &formation, &args)?;
     let pid = children.procs[0].pid();
     let (tx, rx) = mpsc::channel();
-    let sampler = std::thread::spawn(move || sample(pid, stall, &rx));
+    let out = dir.0.clone();
+    let sampler = std::thread::spawn(move || sample(pid, &out, stall, &rx));
     let waited = children.wait_all();
     let process_wall_s = t0.elapsed().as_secs_f64();
     drop(tx);
@@ -191,6 +259,12 @@ pub fn run(bin_dir: &Path, duration: f64, n: usize, stall: Duration) -> anyhow::
         }
     }
 
+    let latency = match &wrapped {
+        Some(w) if !samples.stalled => Some(shared::latency::Latency::read(&w.histogram)?),
+        _ => None,
+    };
+    let rss_kb_total = samples.rss_kb_max;
+    let shm_bytes = samples.shm_max;
     let mut cpu: Vec<(String, f64)> = samples.kids.into_values().collect();
     if let Some((name, _)) = cpu.iter().find(|(l, _)| !is_role(l)) {
         eprintln!("formation-floor: a child of formation was not recognised ({name})");
@@ -205,6 +279,9 @@ pub fn run(bin_dir: &Path, duration: f64, n: usize, stall: Duration) -> anyhow::
         formation_cpu_s: samples.formation_last,
         total_cpu_s,
         stalled: samples.stalled,
+        latency,
+        rss_kb_total,
+        shm_bytes,
     })
 }
 

@@ -27,6 +27,8 @@ pub struct RoleArgs {
     pub followers: usize,
     /// Ticks of the run (0..ticks).
     pub ticks: u64,
+    /// The plant: where to write the loop-closure latency histogram after the last tick.
+    pub latency_file: Option<std::path::PathBuf>,
 }
 
 /// Which process a role is.
@@ -217,6 +219,10 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
     let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
     let _g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    // Loop-closure latency, measured as in `plant --latency-histogram`.
+    let mut latency = a.latency_file.as_ref().map(|_| shared::latency::Latency::new());
+    let mut published_ns = transport::now_ns();
+    let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
     let r = serve(&ws, "plant loop", |id| {
         if id.has_event_from(&g_prog) {
@@ -230,11 +236,23 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
             return Ok(());
         }
         lp.poll(&subs)?;
+        if let Some(h) = latency.as_mut() {
+            if lp.have_all() && latency_tick != Some(lp.k) {
+                h.record_ns(transport::now_ns() - published_ns);
+                latency_tick = Some(lp.k);
+            }
+        }
         let recorder = record.subscribers() > 0;
         while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
             lp.finish(&record)?;
             if !lp.done {
+                published_ns = transport::now_ns();
                 lp.publish(&measurement, &truth)?;
+            }
+        }
+        if let (true, Some(path)) = (lp.done, &a.latency_file) {
+            if let Some(h) = latency.take() {
+                h.write(path)?;
             }
         }
         Ok(())

@@ -102,3 +102,59 @@ fn a_stuck_run_is_reported_and_reaped() {
     assert!(!std::path::Path::new(&format!("/proc/{sensor}")).exists(), "the frozen sensor was not reaped");
     assert_clean(&out, 1);
 }
+
+#[test]
+fn quick_latency_and_scaling_write_json_and_clean_up() {
+    let json = std::env::temp_dir().join(format!("formation-floor-test-{}.json", std::process::id()));
+    let o =
+        Command::new(floor_bin()).args(["--latency", "--scaling", "--quick", "--json"]).arg(&json).output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&json);
+    for k in ["loop", "floor", "uds", "machine", "scaling"] {
+        assert!(v.get(k).is_some(), "no {k} in {v}");
+    }
+    for k in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us", "samples"] {
+        assert!(v["loop"][k].is_number(), "loop.{k} in {v}");
+        assert!(v["floor"][k].is_number(), "floor.{k} in {v}");
+    }
+    assert!(v["floor"]["samples"].as_u64().unwrap() >= 300, "{v}");
+    for k in ["nproc", "model_name", "kernel"] {
+        assert!(v["machine"].get(k).is_some(), "machine.{k} in {v}");
+    }
+    let rows = v["scaling"].as_array().unwrap();
+    assert_eq!(rows.len(), 4, "{v}"); // floor and real, 1 and 2 followers
+    for r in rows {
+        for k in [
+            "followers",
+            "lockstep_ticks_per_s",
+            "loop_p99_us",
+            "realtime_misses",
+            "cpu_percent",
+            "rss_mb_total",
+            "shm_mb",
+        ] {
+            assert!(r.get(k).is_some(), "scaling.{k} in {r}");
+        }
+        assert!(r["lockstep_ticks_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["shm_mb"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    assert!(out.contains("loop/floor"), "{out}");
+    // 1 floor + 1 real (latency), 2 floor + 2 real (scaling).
+    assert_clean(&out, 6);
+    // The wrapped binary directories are gone.
+    let dir = floor_bin().parent().unwrap().to_path_buf();
+    for e in std::fs::read_dir(&dir).unwrap().flatten() {
+        assert!(!e.file_name().to_string_lossy().starts_with(".formation-floor-"), "{:?} left behind", e.path());
+    }
+}
+
+#[test]
+fn too_many_followers_is_refused_before_anything_starts() {
+    let o = Command::new(floor_bin()).args(["--scaling", "--followers-list", "1,65"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("65 followers"), "{err}");
+    assert!(String::from_utf8_lossy(&o.stdout).is_empty(), "it started something");
+}

@@ -37,6 +37,12 @@ struct Args {
     /// on from the tick after it (implies --no-wait).
     #[arg(long, value_name = "LOG")]
     resume_from: Option<std::path::PathBuf>,
+    /// Lockstep: measure the loop-closure latency of every tick (from publishing tick k's
+    /// measurements until every robot's command of tick k is in) and write it as JSON (the
+    /// percentiles and the HDR histogram's buckets, `shared::latency`) after the last tick.
+    /// For benchmarks (`formation-floor`); `formation run` does not pass it.
+    #[arg(long, value_name = "FILE")]
+    latency_histogram: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -314,6 +320,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
     watchdog.every(WATCHDOG)?;
     let mut last_scan = Instant::now();
     lp.started_ns = transport::now_ns();
+    // --latency-histogram: tick k's publish time, the last tick whose latency is recorded.
+    let mut latency = args.latency_histogram.as_ref().map(|_| shared::latency::Latency::new());
+    let mut published_ns = transport::now_ns();
+    let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
     if lp.mode == TimingMode::Realtime {
         timer.fire_at(lp.started_ns + lp.period_ns)?;
@@ -348,6 +358,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 return Ok(());
             }
             lp.poll(&subs)?;
+            if let Some(h) = latency.as_mut() {
+                if lp.have_all() && latency_tick != Some(lp.k) {
+                    h.record_ns(transport::now_ns() - published_ns);
+                    latency_tick = Some(lp.k);
+                }
+            }
             match lp.mode {
                 TimingMode::Lockstep => {
                     // Flow control only when a recorder listens (a hand-started plant may
@@ -356,7 +372,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
                         lp.finish(&record, None)?;
                         if !lp.done {
+                            published_ns = transport::now_ns();
                             lp.publish(&measurement, &truth)?;
+                        }
+                    }
+                    if let (true, Some(path)) = (lp.done, &args.latency_histogram) {
+                        if let Some(h) = latency.take() {
+                            h.write(path)?;
                         }
                     }
                 }

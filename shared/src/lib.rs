@@ -38,6 +38,7 @@ pub mod faults;
 pub mod filter;
 pub mod flightlog;
 pub mod ioaa;
+pub mod latency;
 pub mod messages;
 pub mod model;
 pub mod plant;
