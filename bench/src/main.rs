@@ -13,6 +13,7 @@ mod measure;
 mod procs;
 mod real;
 mod roles;
+mod uds;
 
 use anyhow::Context;
 use clap::Parser;
@@ -83,6 +84,12 @@ pub(crate) struct Cli {
     /// Internal: the floor run's namespace.
     #[arg(long, hide = true)]
     pub(crate) run_id: Option<String>,
+    /// Internal: run as one of the Unix-domain-socket baseline's processes.
+    #[arg(long, hide = true, value_enum)]
+    pub(crate) uds_role: Option<uds::UdsRole>,
+    /// Internal: the baseline's socket directory.
+    #[arg(long, hide = true)]
+    pub(crate) uds_dir: Option<std::path::PathBuf>,
     /// Internal: where the plant role writes its latency histogram.
     #[arg(long, hide = true)]
     pub(crate) latency_file: Option<std::path::PathBuf>,
@@ -101,6 +108,21 @@ fn main() -> ExitCode {
                 kind,
                 &RoleArgs {
                     run_id,
+                    index: cli.index,
+                    followers: cli.followers,
+                    ticks: cli.ticks,
+                    latency_file: cli.latency_file.clone(),
+                },
+            )
+        });
+    }
+    if let Some(kind) = cli.uds_role {
+        return shared::process::main_with("formation-floor uds", || {
+            let dir = cli.uds_dir.clone().context("--uds-role needs --uds-dir")?;
+            uds::role(
+                kind,
+                &uds::UdsArgs {
+                    dir,
                     index: cli.index,
                     followers: cli.followers,
                     ticks: cli.ticks,

@@ -1,7 +1,7 @@
 //! `--latency` and `--scaling`: loop-closure latency histograms of the real system and the
 //! floor, and how ticks/s, latency, CPU, memory and shared memory grow with the followers.
 
-use crate::{Cli, floor, real};
+use crate::{Cli, floor, real, uds};
 use anyhow::Context;
 use serde_json::{Value, json};
 use shared::latency::{Latency, Percentiles};
@@ -115,7 +115,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
     out.insert("machine".into(), machine());
 
     if cli.latency {
-        let (mut floor_l, mut loop_l) = (Latency::new(), Latency::new());
+        let (mut floor_l, mut loop_l, mut uds_l) = (Latency::new(), Latency::new(), Latency::new());
         for n in 1..=plan.repeat {
             let f = floor::run(&exe, cli.followers, plan.ticks, startup, stall)?;
             anyhow::ensure!(!f.stalled, "floor run {} stalled after {} ticks", f.run_id, f.ticks);
@@ -123,6 +123,9 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             if let Some(l) = &f.latency {
                 floor_l.merge(l);
             }
+            let u = uds::run(&exe, cli.followers, plan.ticks, n, stall)?;
+            println!("uds {n}: {} ticks in {:.3} s, {:.0} ticks/s", u.ticks, u.wall_s, u.ticks as f64 / u.wall_s);
+            uds_l.merge(&u.latency);
             if !cli.floor_only {
                 let r = real::run(&bin_dir, "paper-part3", duration, n, stall, true)?;
                 anyhow::ensure!(!r.stalled, "real run {} stalled after {} ticks", r.run_id, r.ticks);
@@ -132,7 +135,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
                 }
             }
         }
-        let (fp, lp) = (floor_l.percentiles(), loop_l.percentiles());
+        let (fp, lp, up) = (floor_l.percentiles(), loop_l.percentiles(), uds_l.percentiles());
         println!(
             "loop-closure latency (µs), plant publishes tick k → every command of tick k back; {} run(s) of {} ticks",
             plan.repeat, plan.ticks
@@ -142,6 +145,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             print_row("loop", &lp);
         }
         print_row("floor", &fp);
+        print_row("uds", &up);
         if !cli.floor_only && fp.p50_us > 0.0 {
             println!(
                 "loop/floor: p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x",
@@ -149,11 +153,17 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
                 lp.p99_us / fp.p99_us,
                 lp.p999_us / fp.p999_us
             );
+            println!(
+                "loop/uds:   p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x",
+                lp.p50_us / up.p50_us,
+                lp.p99_us / up.p99_us,
+                lp.p999_us / up.p999_us
+            );
         }
+        println!("floor/uds:  p50 {:.2}x, p99 {:.2}x", fp.p50_us / up.p50_us, fp.p99_us / up.p99_us);
         out.insert("loop".into(), if cli.floor_only { Value::Null } else { percentiles_json(&lp) });
         out.insert("floor".into(), percentiles_json(&fp));
-        // The Unix-domain-socket baseline is not implemented yet.
-        out.insert("uds".into(), Value::Null);
+        out.insert("uds".into(), percentiles_json(&up));
     }
 
     if cli.scaling {

@@ -72,6 +72,27 @@ impl Children {
         Ok(self.statuses())
     }
 
+    /// Waits up to `grace` (checking every 2 ms, sleeping in between) for every child to end by
+    /// itself; then stops the rest as [`Children::stop_all`] does. Returns whether all ended by
+    /// themselves, and the statuses.
+    pub fn wait_all_for(&mut self, grace: Duration) -> (bool, Vec<(String, ExitStatus)>) {
+        let deadline = Instant::now() + grace;
+        let mut all = true;
+        for p in &mut self.procs {
+            while p.status.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.status = Some(st),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
+                    _ => {
+                        all = false;
+                        break;
+                    }
+                }
+            }
+        }
+        (all, self.stop_all(Duration::from_secs(1)))
+    }
+
     /// Sends SIGTERM to every running child, gives them `grace` to end (checking every 2 ms,
     /// sleeping in between), SIGKILLs the rest, and reaps all.
     pub fn stop_all(&mut self, grace: Duration) -> Vec<(String, ExitStatus)> {

@@ -118,6 +118,7 @@ fn quick_latency_and_scaling_write_json_and_clean_up() {
     for k in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us", "samples"] {
         assert!(v["loop"][k].is_number(), "loop.{k} in {v}");
         assert!(v["floor"][k].is_number(), "floor.{k} in {v}");
+        assert!(v["uds"][k].is_number(), "uds.{k} in {v}");
     }
     assert!(v["floor"]["samples"].as_u64().unwrap() >= 300, "{v}");
     for k in ["nproc", "model_name", "kernel"] {
@@ -141,6 +142,7 @@ fn quick_latency_and_scaling_write_json_and_clean_up() {
         assert!(r["shm_mb"].as_f64().unwrap() > 0.0, "{r}");
     }
     assert!(out.contains("loop/floor"), "{out}");
+    assert!(out.contains("loop/uds"), "{out}");
     // 1 floor + 1 real (latency), 2 floor + 2 real (scaling).
     assert_clean(&out, 6);
     // The wrapped binary directories are gone.
