@@ -175,8 +175,18 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
         );
         let dir = std::env::temp_dir();
         for &n in &plan.followers {
-            let f = floor::run(&exe, n, plan.ticks, startup, stall)?;
-            anyhow::ensure!(!f.stalled, "floor run {} ({n} followers) stalled", f.run_id);
+            // The floor's plant has no watchdog: a notification iceoryx2 loses (see the real
+            // plant) stalls it, rarely; such a run is reported and done again, up to 3 times.
+            let mut attempt = 1;
+            let f = loop {
+                let f = floor::run(&exe, n, plan.ticks, startup, stall)?;
+                if !f.stalled {
+                    break f;
+                }
+                println!("floor, {n} followers: STALLED after {} ticks (run {}), attempt {attempt}", f.ticks, f.run_id);
+                anyhow::ensure!(attempt < 3, "floor runs with {n} followers stalled {attempt} times");
+                attempt += 1;
+            };
             println!("floor, {n} followers: {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id);
             let cpu: f64 = f.cpu.iter().map(|c| c.1).filter(|c| c.is_finite()).sum();
             rows.push(scaling_row("floor", n, f.ticks, f.wall_s, f.latency.as_ref(), cpu, f.rss_kb_total, f.shm_bytes));
