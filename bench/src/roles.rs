@@ -183,7 +183,7 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
         .context("opening the command services")?;
     let commands = transport::listener(&node, events::COMMANDS)?;
     let start = transport::listener(&node, events::START)?;
-    // Attached (never armed) like the real plant's, so the WaitSet watches the same descriptors.
+    // The real plant's watchdog timer (its realtime tick timer is not needed in lockstep).
     let timer = Timer::new()?;
     announce_ready(&node, Role::Plant)?;
 
@@ -218,20 +218,23 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     };
     let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
     let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
-    let _g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    // The real plant's watchdog: iceoryx2 0.10 can lose a notification under load, so every
+    // wake-up drains every input and a 20 ms timer wakes the plant if one was lost.
+    timer.every(std::time::Duration::from_millis(20))?;
     // Loop-closure latency, measured as in `plant --latency-histogram`.
     let mut latency = a.latency_file.as_ref().map(|_| shared::latency::Latency::new());
     let mut published_ns = transport::now_ns();
     let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
     let r = serve(&ws, "plant loop", |id| {
-        if id.has_event_from(&g_prog) {
-            progress.drain_events()?;
-            progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+        if id.has_event_from(&g_timer) {
+            timer.ack();
         }
-        if id.has_event_from(&g_cmd) {
-            commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-        }
+        let _ = (&g_prog, &g_cmd);
+        progress.drain_events()?;
+        progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+        commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
         if lp.done {
             return Ok(());
         }
