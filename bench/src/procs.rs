@@ -72,6 +72,27 @@ impl Children {
         Ok(self.statuses())
     }
 
+    /// Waits up to `grace` (checking every 2 ms, sleeping in between) for every child to end by
+    /// itself; then stops the rest as [`Children::stop_all`] does. Returns whether all ended by
+    /// themselves, and the statuses.
+    pub fn wait_all_for(&mut self, grace: Duration) -> (bool, Vec<(String, ExitStatus)>) {
+        let deadline = Instant::now() + grace;
+        let mut all = true;
+        for p in &mut self.procs {
+            while p.status.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.status = Some(st),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
+                    _ => {
+                        all = false;
+                        break;
+                    }
+                }
+            }
+        }
+        (all, self.stop_all(Duration::from_secs(1)))
+    }
+
     /// Sends SIGTERM to every running child, gives them `grace` to end (checking every 2 ms,
     /// sleeping in between), SIGKILLs the rest, and reaps all.
     pub fn stop_all(&mut self, grace: Duration) -> Vec<(String, ExitStatus)> {
@@ -214,6 +235,24 @@ pub fn reaped_children_cpu_s() -> anyhow::Result<f64> {
 /// CPU seconds of the calling thread so far.
 pub fn thread_cpu_s() -> anyhow::Result<f64> {
     usage_s(UsageWho::RUSAGE_THREAD)
+}
+
+/// VmRSS of `pid` from `/proc/<pid>/status` (kB), if it is alive.
+pub fn rss_kb(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    text.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.split_whitespace().next()?.parse().ok())
+}
+
+/// Total size of the run's files in `/dev/shm` (bytes): shared memory in use.
+pub fn shm_bytes(run_id: &str) -> u64 {
+    let pre = shared::transport::prefix(run_id);
+    std::fs::read_dir("/dev/shm").map_or(0, |rd| {
+        rd.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&pre))
+            .filter_map(|e| e.metadata().ok())
+            .map(|m| m.len())
+            .sum()
+    })
 }
 
 #[cfg(test)]
