@@ -1,6 +1,6 @@
 //! The `formation` command line: scenarios, sim output, bad input.
 
-use crate::util::{Scratch, formation, text};
+use crate::util::{Scratch, exclusive, formation, text};
 
 const EMBEDDED: [&str; 9] = [
     "paper-part1",
@@ -16,6 +16,7 @@ const EMBEDDED: [&str; 9] = [
 
 #[test]
 fn scenarios_lists_every_embedded_one_on_a_line() {
+    let _x = exclusive();
     let o = formation(&["scenarios"]);
     assert!(o.status.success(), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);
@@ -27,6 +28,7 @@ fn scenarios_lists_every_embedded_one_on_a_line() {
 
 #[test]
 fn scenarios_show_prints_toml_that_runs_as_a_file() {
+    let _x = exclusive();
     let dir = Scratch::new("show");
     let o = formation(&["scenarios", "show", "paper-part3"]);
     assert!(o.status.success(), "{}", text(&o));
@@ -46,6 +48,7 @@ fn scenarios_show_prints_toml_that_runs_as_a_file() {
 
 #[test]
 fn sim_writes_csv_and_summary_and_is_byte_identical() {
+    let _x = exclusive();
     let dir = Scratch::new("sim");
     let a = dir.path().join("a");
     let b = dir.path().join("b");
@@ -102,6 +105,7 @@ fn bad_scenarios_exit_2_naming_file_field_and_value() {
 
 #[test]
 fn sim_writes_the_resolved_scenario_and_it_runs_to_the_same_csv() {
+    let _x = exclusive();
     let dir = Scratch::new("sim-toml");
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     let o = formation(&["sim", "paper-part3", "--out", a.to_str().unwrap(), "--quiet", "--set", "duration=2"]);

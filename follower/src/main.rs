@@ -152,6 +152,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
                 last = Some(k);
                 fill(&mut readings, &mut others);
+                let applied = |r: usize| shared::model::Command::new(m.applied[r][0], m.applied[r][1]);
+                ctrl.set_applied(applied(args.slot), applied(0));
                 let out = ctrl.step(&z, &l.view(index), &readings, &others);
                 std::thread::sleep(delay);
                 let mut wire = CommandWire::from_follower(k, args.slot as u32, &out);

@@ -86,6 +86,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             s.get(0, &mut readings);
             others.clear();
             others.extend(m.z[1..m.robots as usize].iter().map(|p| nalgebra::Vector2::new(p[0], p[1])));
+            ctrl.set_applied(shared::model::Command::new(m.applied[0][0], m.applied[0][1]));
             let out = ctrl.step(k, &Pose::from(m.z[0]), &readings, &others);
             state.fill(&out.msg, [out.reference.x, out.reference.y], out.gain_fallback);
             state_out.send(&state)?;

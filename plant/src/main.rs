@@ -128,6 +128,7 @@ impl Loop {
         let commands: Vec<Command> = last.rows.iter().map(|r| Command::new(r.command[0], r.command[1])).collect();
         self.plant.set_states(states);
         self.plant.integrate(&commands);
+        self.commands.clone_from(&commands);
         for (a, r) in self.applied.iter_mut().zip(&last.rows) {
             a.u = r.command;
             a.estimate = r.estimate;
@@ -150,6 +151,7 @@ impl Loop {
         for (r, (z, s)) in self.z.iter().zip(self.plant.states()).enumerate() {
             self.measurement.z[r] = [z.x, z.y, z.z];
             self.measurement.lost[r] = u8::from(self.lost[r]);
+            self.measurement.applied[r] = [self.commands[r].x, self.commands[r].y];
             self.truth.s[r] = [s.x, s.y, s.z];
         }
         t.send(&self.truth)?;

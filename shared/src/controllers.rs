@@ -170,6 +170,14 @@ impl LeaderController {
         }
     }
 
+    /// The command the plant actually applied since the last tick (it differs from the one this
+    /// controller sent when the plant held or braked it): the observer predicts with it.
+    pub fn set_applied(&mut self, u: Command) {
+        if self.last_u.is_some() {
+            self.last_u = Some(u);
+        }
+    }
+
     /// The IOAA state.
     pub fn ioaa(&self) -> &Ioaa {
         &self.ioaa
@@ -337,6 +345,18 @@ impl FollowerController {
         self.own.restart(*z);
         self.resume_leader(leader_z);
         self.last_u = None;
+    }
+
+    /// The commands the plant actually applied since the last tick to this follower and to the
+    /// leader (they differ from the sent ones when the plant held or braked them): the
+    /// observers predict with them.
+    pub fn set_applied(&mut self, own: Command, leader: Command) {
+        if self.last_u.is_some() {
+            self.last_u = Some(own);
+        }
+        if self.last_leader_u.is_some() {
+            self.last_leader_u = Some(leader);
+        }
     }
 
     /// The leader came back after being lost: its observer starts again from its measurement.

@@ -33,6 +33,9 @@ pub struct Measurement {
     /// 1 for each robot the plant counts as lost (its process died or stopped answering; the
     /// plant is braking it), so every robot learns of it with the next measurement.
     pub lost: [u8; MAX_ROBOTS],
+    /// The command the plant actually applied from k−1 to k per robot (held or braked ones
+    /// included), for the observers' time update.
+    pub applied: [[f64; 2]; MAX_ROBOTS],
 }
 
 /// plant → sensor: the true states s_k.
@@ -285,7 +288,14 @@ impl CommandWire {
 
 impl Measurement {
     /// An empty message.
-    pub const ZERO: Self = Self { tick: 0, robots: 0, reserved: 0, z: [[0.0; 3]; MAX_ROBOTS], lost: [0; MAX_ROBOTS] };
+    pub const ZERO: Self = Self {
+        tick: 0,
+        robots: 0,
+        reserved: 0,
+        z: [[0.0; 3]; MAX_ROBOTS],
+        lost: [0; MAX_ROBOTS],
+        applied: [[0.0; 2]; MAX_ROBOTS],
+    };
 }
 
 impl Truth {
