@@ -2,7 +2,6 @@
 //! (eqs. 3-7) and LQR gain control (eqs. 11-16) to its slot in the formation.
 
 use clap::Parser;
-use iceoryx2::prelude::*;
 use shared::controllers::FollowerController;
 use shared::messages::{CommandWire, LeaderState, Measurement, Scan};
 use shared::model::Pose;
@@ -193,13 +192,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        match step() {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
+        shared::process::keep_going(step(), &mut failure)
     })
     .map_err(transport::err("follower loop"))?;
     failure.map_or(Ok(()), Err)

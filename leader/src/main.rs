@@ -3,7 +3,6 @@
 //! states, and publishes its state and the formation shape to the followers.
 
 use clap::Parser;
-use iceoryx2::prelude::*;
 use shared::controllers::LeaderController;
 use shared::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
 use shared::model::Pose;
@@ -116,13 +115,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        match step() {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
+        shared::process::keep_going(step(), &mut failure)
     })
     .map_err(transport::err("leader loop"))?;
     failure.map_or(Ok(()), Err)

@@ -2,7 +2,6 @@
 //! s_ob of every robot for every obstacle within d_l (IOAA Step 1), published each tick.
 
 use clap::Parser;
-use iceoryx2::prelude::*;
 use shared::messages::{Scan, Truth};
 use shared::model::Pose;
 use shared::process::{RunArgs, main_with};
@@ -64,13 +63,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        match step() {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
+        shared::process::keep_going(step(), &mut failure)
     })
     .map_err(transport::err("sensor loop"))?;
     failure.map_or(Ok(()), Err)

@@ -400,13 +400,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        match step() {
-            Ok(()) => CallbackProgression::Continue,
-            Err(e) => {
-                failure = Some(e);
-                CallbackProgression::Stop
-            }
-        }
+        shared::process::keep_going(step(), &mut failure)
     })
     .map_err(transport::err("plant loop"))?;
     if let Some(e) = failure {

@@ -61,3 +61,18 @@ pub fn init_logging(name: &str) {
         .try_init();
     tracing::debug!("{name} logging through tracing");
 }
+
+/// The end of every process loop's WaitSet callback: go on after a good step, or keep the
+/// error in `failure` and stop the loop (the caller returns it after the WaitSet).
+pub fn keep_going(
+    step: anyhow::Result<()>,
+    failure: &mut Option<anyhow::Error>,
+) -> iceoryx2::prelude::CallbackProgression {
+    match step {
+        Ok(()) => iceoryx2::prelude::CallbackProgression::Continue,
+        Err(e) => {
+            *failure = Some(e);
+            iceoryx2::prelude::CallbackProgression::Stop
+        }
+    }
+}
