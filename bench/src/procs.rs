@@ -139,24 +139,12 @@ pub fn check_statuses(st: &[(String, ExitStatus)]) -> anyhow::Result<()> {
     }
 }
 
-/// Clock ticks per second of `/proc/<pid>/stat` times (USER_HZ).
-pub fn clock_ticks() -> f64 {
-    match nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK) {
-        Ok(Some(t)) if t > 0 => t as f64,
-        _ => 100.0,
-    }
-}
+pub use shared::process::{clock_ticks, parse_cpu_ticks};
 
 /// The fields of a `/proc/<pid>/stat` line after the `(comm)`: index 0 is field 3 (state).
 fn stat_fields(line: &str) -> Option<Vec<&str>> {
     let close = line.rfind(')')?;
     Some(line[close + 1..].split_whitespace().collect())
-}
-
-/// utime + stime (fields 14, 15) of a `/proc/<pid>/stat` line, in clock ticks.
-pub fn parse_cpu_ticks(line: &str) -> Option<u64> {
-    let f = stat_fields(line)?;
-    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
 }
 
 /// The parent pid (field 4) of a `/proc/<pid>/stat` line.

@@ -122,18 +122,10 @@ impl Children {
     /// CPU time (user + system, seconds) each running child has used so far, from
     /// `/proc/<pid>/stat`.
     pub fn cpu_seconds(&self) -> Vec<(String, f64)> {
-        let tick = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK).ok().flatten().unwrap_or(100) as f64;
         self.procs
             .iter()
             .filter(|p| p.status.is_none())
-            .filter_map(|p| {
-                let stat = std::fs::read_to_string(format!("/proc/{}/stat", p.child.id())).ok()?;
-                // Fields after the command name (which may contain spaces) end at ')'.
-                let rest = stat.rsplit_once(')')?.1;
-                let f: Vec<&str> = rest.split_whitespace().collect();
-                let (u, s) = (f.get(11)?.parse::<f64>().ok()?, f.get(12)?.parse::<f64>().ok()?);
-                Some((p.name.clone(), (u + s) / tick))
-            })
+            .filter_map(|p| Some((p.name.clone(), shared::process::proc_cpu_seconds(p.child.id())?)))
             .collect()
     }
 

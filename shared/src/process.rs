@@ -76,3 +76,24 @@ pub fn keep_going(
         }
     }
 }
+
+/// Clock ticks per second of `/proc/<pid>/stat` times (USER_HZ).
+pub fn clock_ticks() -> f64 {
+    match nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK) {
+        Ok(Some(t)) if t > 0 => t as f64,
+        _ => 100.0,
+    }
+}
+
+/// utime + stime (fields 14, 15) of a `/proc/<pid>/stat` line, in clock ticks. The command name
+/// (field 2) may hold spaces and parentheses, so fields are counted from the last `)`.
+pub fn parse_cpu_ticks(line: &str) -> Option<u64> {
+    let f: Vec<&str> = line[line.rfind(')')? + 1..].split_whitespace().collect();
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+/// Process `pid`'s CPU seconds (user + system, all threads) so far, if it still exists.
+pub fn proc_cpu_seconds(pid: u32) -> Option<f64> {
+    let line = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    parse_cpu_ticks(&line).map(|t| t as f64 / clock_ticks())
+}
