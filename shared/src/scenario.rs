@@ -479,6 +479,9 @@ pub struct Scenario {
     /// `[supervision]`: restarts and injected faults of `formation run`.
     #[serde(default)]
     pub supervision: crate::faults::Supervision,
+    /// `[hosts]`: the processes spread over several machines (see [`crate::hosts`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<crate::hosts::Hosts>,
 }
 
 fn default_period() -> f64 {
@@ -522,7 +525,12 @@ impl Scenario {
                 format!("cannot read: {e}")
             },
         })?;
-        Self::from_toml(&text, name_or_path, overrides)
+        let mut s = Self::from_toml(&text, name_or_path, overrides)?;
+        if let (Some(h), Some(dir)) = (s.hosts.as_mut(), path.parent()) {
+            let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+            h.resolve_paths(&std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()));
+        }
+        Ok(s)
     }
 
     /// Parses TOML text from `origin`, applies `overrides` and validates.
@@ -769,13 +777,17 @@ impl Scenario {
                 }
             }
             if let Some(t) = target {
-                if t != "plant" && t != "sensor" && !names.contains(&t) {
+                let bridge = t == "bridge" && self.hosts.is_some();
+                if t != "plant" && t != "sensor" && !bridge && !names.contains(&t) {
                     return Err(format!(
                         "supervision.inject[{i}] = {spec:?}: no process `{t}` (plant, sensor, {})",
                         names.join(", ")
                     ));
                 }
             }
+        }
+        if let Some(h) = &self.hosts {
+            h.validate(&names, self.timing.mode == TimingMode::Lockstep)?;
         }
         Ok(())
     }
