@@ -69,6 +69,16 @@ enum Command {
         /// Do not draw the figures.
         #[arg(long)]
         no_plots: bool,
+        /// Run only this host's share of a scenario with `[hosts]`: its processes and its
+        /// bridge (`formation-bridge`, Zenoh over TLS). Start the same command with each host's
+        /// name on each machine, with the same --run-id; the plant's host records the run.
+        /// Without --host, a scenario's `[hosts]` is ignored and everything runs here.
+        #[arg(long, value_name = "NAME", requires = "run_id")]
+        host: Option<String>,
+        /// The run id (1-40 of A-Z a-z 0-9 - _): the same on every host of a multi-host run;
+        /// default a fresh one.
+        #[arg(long, value_name = "ID")]
+        run_id: Option<String>,
     },
     /// Read a flight log back: as trajectory.csv and summary.json in a directory, or as JSON.
     ///
@@ -245,7 +255,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet, no_plots } => {
+        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet, no_plots, host, run_id } => {
             let mut s = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
             if !inject.is_empty() {
                 s.supervision.inject.extend(inject.iter().cloned());
@@ -257,6 +267,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     Mode::Lockstep => TimingMode::Lockstep,
                     Mode::Realtime => TimingMode::Realtime,
                 };
+                s.revalidate(&format!("{scenario} with --mode")).map_err(BadInput::from)?;
+            }
+            if let Some(id) = &run_id {
+                shared::transport::check_run_id(id).map_err(|e| BadInput(format!("--run-id: {e}")))?;
+            }
+            if let Some(h) = &host {
+                let hosts = s
+                    .hosts
+                    .as_ref()
+                    .ok_or_else(|| BadInput(format!("--host {h}: {scenario} has no [hosts] section")))?;
+                hosts.host(h).map_err(|e| BadInput(format!("--host: {e}")))?;
+                let local = shared::hosts::local_run_id(run_id.as_deref().unwrap_or_default(), h);
+                shared::transport::check_run_id(&local)
+                    .map_err(|e| BadInput(format!("--run-id with --host {h}: together they name `{local}`: {e}")))?;
             }
             if !(startup_timeout.is_finite() && startup_timeout > 0.0) {
                 return Err(BadInput(format!("--startup-timeout {startup_timeout}: must be > 0")).into());
@@ -266,8 +290,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 out,
                 startup_timeout: std::time::Duration::from_secs_f64(startup_timeout),
                 quiet,
+                host,
+                run_id,
             })?;
-            if !no_plots {
+            if !no_plots && outcome.recorded {
                 draw_figures(&outcome.dir, quiet);
             }
             if !quiet {

@@ -28,6 +28,10 @@ pub struct RunOptions {
     pub startup_timeout: Duration,
     /// No progress or summary output.
     pub quiet: bool,
+    /// Only this host's share of a `[hosts]` scenario (with its bridge).
+    pub host: Option<String>,
+    /// The run id; a fresh one if none.
+    pub run_id: Option<String>,
 }
 
 /// A run that completed.
@@ -37,6 +41,9 @@ pub struct RunOutcome {
     pub run_id: String,
     /// Where its files are.
     pub dir: PathBuf,
+    /// Whether this launcher recorded the run (flight log, trajectory): false on a host of a
+    /// multi-host run that has no plant.
+    pub recorded: bool,
 }
 
 /// The launcher's view of the run while it records.
@@ -231,7 +238,24 @@ impl Supervisor {
 /// Runs the scenario as processes; returns once every child is reaped and the namespace is gone.
 pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
     let scenario = opts.scenario;
-    let run_id = transport::new_run_id();
+    let global_id = opts.run_id.clone().unwrap_or_else(transport::new_run_id);
+    // A host of a multi-host run has an iceoryx2 namespace of its own (hosts may share a
+    // machine's shared memory); its bridge carries what crosses hosts.
+    let place = match (&opts.host, &scenario.hosts) {
+        (Some(h), Some(hosts)) => Some(Placement {
+            run_id: global_id.clone(),
+            host: h.clone(),
+            processes: hosts.host(h).map_err(anyhow::Error::msg)?.processes.clone(),
+            main: hosts.main_host() == h,
+        }),
+        (Some(h), None) => bail!("--host {h}: the scenario has no [hosts] section"),
+        (None, _) => None,
+    };
+    let run_id = match &place {
+        Some(p) => shared::hosts::local_run_id(&global_id, &p.host),
+        None => global_id.clone(),
+    };
+    transport::check_run_id(&run_id)?;
     let dir = opts.out.unwrap_or_else(|| PathBuf::from("runs").join(&run_id));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let scenario_path = dir.join("scenario.toml");
@@ -242,12 +266,25 @@ pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
     std::fs::create_dir_all(dir.join("config")).context("creating config/")?;
     std::fs::write(dir.join("config").join("iceoryx2.toml"), transport::config_toml(&run_id)?)
         .context("writing config/iceoryx2.toml")?;
-    let result = record_run(&scenario, &run_id, &dir, &scenario_path, opts.startup_timeout, opts.quiet);
+    let result = record_run(&scenario, &run_id, &dir, &scenario_path, opts.startup_timeout, opts.quiet, place.as_ref());
     // Whatever happened, the namespace goes (the children are reaped by now).
     let cleanup = transport::remove_namespace(&run_id);
     let outcome = result?;
     cleanup.with_context(|| format!("removing the iceoryx2 files of run {run_id}"))?;
     Ok(outcome)
+}
+
+/// Where this launcher's share of a multi-host run is.
+#[derive(Debug, Clone)]
+pub struct Placement {
+    /// The run id every host shares (Zenoh keys).
+    pub run_id: String,
+    /// This host.
+    pub host: String,
+    /// The processes on it.
+    pub processes: Vec<String>,
+    /// It runs the plant (and so records).
+    pub main: bool,
 }
 
 fn record_run(
@@ -257,6 +294,7 @@ fn record_run(
     scenario_path: &Path,
     startup_timeout: Duration,
     quiet: bool,
+    place: Option<&Placement>,
 ) -> anyhow::Result<RunOutcome> {
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
@@ -277,17 +315,52 @@ fn record_run(
     let mut sup = Supervisor::new(scenario)?;
     let mut children = Children::default();
     children.log_dir = Some(dir.join("logs"));
-    let mut expected: Vec<(EventId, String)> = vec![(ready_id(Role::Plant), "plant".into())];
-    expected.push((ready_id(Role::Sensor), "sensor".into()));
-    children.spawn("plant", "plant", &common(&[]))?;
-    children.spawn("sensor", "obstacle-sensor", &common(&[]))?;
-    children.spawn("leader", "leader", &common(&[]))?;
-    expected.push((ready_id(Role::Robot(0)), "leader".into()));
-    for (i, name) in names.iter().enumerate().skip(1) {
-        let mut extra = vec!["--slot".to_string(), i.to_string()];
+    let here = |p: &str| place.is_none_or(|pl| pl.processes.iter().any(|x| x == p));
+    let bridge_name = place.map(|p| format!("bridge-{}", p.host));
+    // The binary and arguments of each process (also for restarts).
+    let program = |sup: &Supervisor, name: &str, restart: bool| -> (&'static str, Vec<String>) {
+        if let (Some(b), Some(pl)) = (&bridge_name, place) {
+            if name == b {
+                let stats = dir.join(format!("{b}.json")).display().to_string();
+                let args = ["--run-id", &pl.run_id, "--scenario", &scenario_path.display().to_string(), "--host", &pl.host, "--stats", &stats];
+                return ("formation-bridge", args.iter().map(|s| s.to_string()).collect());
+            }
+        }
+        let (bin, mut extra) = match names.iter().position(|n| n == name) {
+            Some(0) => ("leader", Vec::new()),
+            Some(i) => {
+                let mut v = vec!["--slot".to_string(), i.to_string()];
+                if restart {
+                    v.push("--resume".into());
+                }
+                ("follower", v)
+            }
+            None if name == "plant" => ("plant", Vec::new()),
+            None => ("obstacle-sensor", Vec::new()),
+        };
         extra.extend(sup.extra_args(name));
-        children.spawn(name, "follower", &common(&extra))?;
-        expected.push((ready_id(Role::Robot(i)), name.clone()));
+        (bin, common(&extra))
+    };
+    // The main host (or a single-host run) waits for every process, remote ones through the
+    // bridge; another host waits for its own.
+    let waits_for = |p: &str| place.is_none_or(|pl| pl.main) || here(p);
+    let mut expected: Vec<(EventId, String)> = Vec::new();
+    let roles = [("plant", Role::Plant), ("sensor", Role::Sensor)]
+        .into_iter()
+        .map(|(n, r)| (n.to_string(), r))
+        .chain(names.iter().enumerate().map(|(i, n)| (n.clone(), Role::Robot(i))));
+    if let Some(b) = &bridge_name {
+        let (bin, args) = program(&sup, b, false);
+        children.spawn(b, bin, &args)?;
+    }
+    for (name, role) in roles {
+        if here(&name) {
+            let (bin, args) = program(&sup, &name, false);
+            children.spawn(&name, bin, &args)?;
+        }
+        if waits_for(&name) {
+            expected.push((ready_id(role), name));
+        }
     }
 
     // Wait until every process has opened its ports.
@@ -331,6 +404,10 @@ fn record_run(
             children.stop_all(Duration::from_secs(2));
             bail!("run {run_id}: interrupted during start-up");
         }
+    }
+
+    if let Some(pl) = place.filter(|p| !p.main) {
+        return host_loop(HostLoop { run_id, dir, pl, config: &config, timer: &timer, ws: &ws, quiet }, &mut sup, &mut children, &|s, n| program(s, n, true));
     }
 
     let header = LogHeader {
@@ -402,17 +479,16 @@ fn record_run(
                 for name in due {
                     // Its stale iceoryx2 resources go first, so it can open its services again.
                     transport::reap_dead_nodes(&config);
-                    let (bin, mut extra) = match names.iter().position(|n| *n == name) {
-                        Some(i) if i > 0 => ("follower", vec!["--slot".to_string(), i.to_string(), "--resume".into()]),
-                        _ if name == "plant" => {
-                            // The new plant resumes from the last tick in the log.
-                            rec.log.flush()?;
-                            ("plant", vec!["--resume-from".to_string(), log_path.display().to_string()])
-                        }
-                        _ => ("obstacle-sensor", Vec::new()),
+                    let (bin, args) = if name == "plant" {
+                        // The new plant resumes from the last tick in the log.
+                        rec.log.flush()?;
+                        let mut extra = vec!["--resume-from".to_string(), log_path.display().to_string()];
+                        extra.extend(sup.extra_args(&name));
+                        ("plant", common(&extra))
+                    } else {
+                        program(&sup, &name, true)
                     };
-                    extra.extend(sup.extra_args(&name));
-                    children.spawn(&name, bin, &common(&extra))?;
+                    children.spawn(&name, bin, &args)?;
                     tracing::info!("t = {now_t:.2} s: restarted {name}");
                     sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
                 }
@@ -470,5 +546,102 @@ fn record_run(
     if !completed {
         bail!("run {run_id} did not complete: {reason} (partial results in {})", dir.display());
     }
-    Ok(RunOutcome { run_id: run_id.to_string(), dir: dir.to_path_buf() })
+    Ok(RunOutcome { run_id: run_id.to_string(), dir: dir.to_path_buf(), recorded: true })
+}
+
+/// What a host without the plant needs while it runs its share.
+struct HostLoop<'a> {
+    run_id: &'a str,
+    dir: &'a Path,
+    pl: &'a Placement,
+    config: &'a iceoryx2::config::Config,
+    timer: &'a Timer,
+    ws: &'a iceoryx2::waitset::WaitSet<transport::Ipc>,
+    quiet: bool,
+}
+
+/// A host of a multi-host run that has no plant: supervises its processes and its bridge until
+/// the bridge reports that the main host ended the run (it exits with status 0), or until
+/// SIGINT/SIGTERM. Its run directory has the logs and the bridge's counts (`bridge-HOST.json`).
+fn host_loop(
+    h: HostLoop<'_>,
+    sup: &mut Supervisor,
+    children: &mut Children,
+    program: &dyn Fn(&Supervisor, &str) -> (&'static str, Vec<String>),
+) -> anyhow::Result<RunOutcome> {
+    let bridge = format!("bridge-{}", h.pl.host);
+    if !h.quiet {
+        eprintln!(
+            "host {} of run {}: {} up; waiting for the main host to end the run (Ctrl-C stops this host)",
+            h.pl.host,
+            h.pl.run_id,
+            h.pl.processes.join(", ")
+        );
+    }
+    let started = Instant::now();
+    h.timer.every(Duration::from_millis(10))?;
+    let g_timer = h.ws.attach_notification(h.timer).map_err(transport::err("attach timer"))?;
+    let mut ended = false;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut faults = Vec::new();
+    let result = transport::wait_and_process(h.ws, |_| {
+        h.timer.ack();
+        let mut step = || -> anyhow::Result<()> {
+            let t = started.elapsed().as_secs_f64();
+            while let Some((name, st)) = children.exited() {
+                if name == bridge && st.success() {
+                    ended = true;
+                    return Ok(());
+                }
+                sup.exited(&name, st, t)?;
+            }
+            sup.inject(t, children);
+            let now = Instant::now();
+            let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
+            sup.pending = later;
+            for (name, _) in due {
+                transport::reap_dead_nodes(h.config);
+                let (bin, args) = program(sup, &name);
+                children.spawn(&name, bin, &args)?;
+                tracing::info!("t = {t:.2} s: restarted {name}");
+                sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
+            }
+            faults.append(&mut sup.log);
+            Ok(())
+        };
+        match step() {
+            Ok(()) if ended => CallbackProgression::Stop,
+            Ok(()) => CallbackProgression::Continue,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    })
+    .map_err(transport::err("supervising this host"));
+    drop(g_timer);
+    children.stop_all(Duration::from_secs(3));
+    let reason = match (&result, &failure) {
+        (_, Some(e)) => format!("{e:#}"),
+        _ if ended => "completed".to_string(),
+        (Ok(WaitSetRunResult::Interrupt), None) => "interrupted (SIGINT)".to_string(),
+        (Ok(WaitSetRunResult::TerminationRequest), None) => "terminated (SIGTERM)".to_string(),
+        (Ok(_), None) => "stopped".to_string(),
+        (Err(e), None) => format!("{e:#}"),
+    };
+    let summary = serde_json::json!({
+        "run_id": h.pl.run_id,
+        "host": h.pl.host,
+        "processes": h.pl.processes,
+        "reason": reason,
+        "wall_time_s": started.elapsed().as_secs_f64(),
+        "faults": faults.iter().map(|f| serde_json::json!({"process": f.robot, "kind": f.kind, "at": f.at})).collect::<Vec<_>>(),
+    });
+    let path = h.dir.join("host-summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    if !ended {
+        bail!("host {} of run {} did not complete: {reason} (logs in {})", h.pl.host, h.run_id, h.dir.display());
+    }
+    Ok(RunOutcome { run_id: h.run_id.to_string(), dir: h.dir.to_path_buf(), recorded: false })
 }

@@ -777,7 +777,10 @@ impl Scenario {
                 }
             }
             if let Some(t) = target {
-                let bridge = t == "bridge" && self.hosts.is_some();
+                let bridge = self
+                    .hosts
+                    .as_ref()
+                    .is_some_and(|h| t.strip_prefix("bridge-").is_some_and(|n| h.hosts.contains_key(n)));
                 if t != "plant" && t != "sensor" && !bridge && !names.contains(&t) {
                     return Err(format!(
                         "supervision.inject[{i}] = {spec:?}: no process `{t}` (plant, sensor, {})",

@@ -422,6 +422,54 @@ impl Timer {
     }
 }
 
+/// An eventfd a WaitSet can wait on: how another thread (e.g. a Zenoh callback) wakes a
+/// process loop through a [`Waker`] (`Send + Sync`).
+#[derive(Debug)]
+pub struct Wakeup {
+    fd: std::sync::Arc<nix::sys::eventfd::EventFd>,
+    descriptor: FileDescriptor,
+}
+
+/// Wakes the loop of a [`Wakeup`]; clone it into other threads.
+#[derive(Debug, Clone)]
+pub struct Waker(std::sync::Arc<nix::sys::eventfd::EventFd>);
+
+impl Waker {
+    /// Wakes the loop.
+    pub fn wake(&self) {
+        let _ = self.0.write(1);
+    }
+}
+
+impl FileDescriptorBased for Wakeup {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.descriptor
+    }
+}
+
+impl SynchronousMultiplexing for Wakeup {}
+
+impl Wakeup {
+    /// A new, quiet eventfd.
+    pub fn new() -> Result<Self, TransportError> {
+        use nix::sys::eventfd::{EfdFlags, EventFd};
+        let fd = EventFd::from_value_and_flags(0, EfdFlags::EFD_NONBLOCK | EfdFlags::EFD_CLOEXEC)?;
+        let descriptor =
+            FileDescriptor::non_owning_new(fd.as_fd().as_raw_fd()).ok_or(TransportError::Timer(nix::Error::EBADF))?;
+        Ok(Self { fd: std::sync::Arc::new(fd), descriptor })
+    }
+
+    /// A handle that wakes this loop from any thread.
+    pub fn waker(&self) -> Waker {
+        Waker(self.fd.clone())
+    }
+
+    /// Consumes the wake-ups (call after the WaitSet reports it).
+    pub fn ack(&self) {
+        let _ = self.fd.read();
+    }
+}
+
 /// CLOCK_MONOTONIC now, in ns.
 pub fn now_ns() -> i64 {
     nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
