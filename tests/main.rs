@@ -5,6 +5,7 @@
 
 mod cli;
 mod faults;
+mod hosts;
 mod mcap_export;
 mod plot;
 mod run;

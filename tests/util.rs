@@ -73,8 +73,15 @@ pub struct Launch {
 impl Launch {
     /// Starts `formation run ARGS --out OUT` in its own process group (as a shell would).
     pub fn start(args: &[&str], out: &Path) -> Self {
+        let formation = bin("formation").display().to_string();
+        Self::start_with(&[&formation], args, out)
+    }
+
+    /// Starts `PREFIX... run ARGS --out OUT`, e.g. `ip netns exec NS formation run …`.
+    pub fn start_with(prefix: &[&str], args: &[&str], out: &Path) -> Self {
         use std::os::unix::process::CommandExt;
-        let child = Command::new(bin("formation"))
+        let child = Command::new(prefix[0])
+            .args(&prefix[1..])
             .arg("run")
             .args(args)
             .arg("--out")

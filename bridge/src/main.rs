@@ -4,7 +4,8 @@
 //! and puts them on Zenoh under `formation/<run id>/<topic>`; it publishes, on this host's
 //! iceoryx2, what arrives from Zenoh for the topics published elsewhere that a process here
 //! reads. Zenoh runs over TLS with mutual authentication (the scenario's CA, this host's
-//! certificate and key), with explicit endpoints and no scouting unless the scenario asks.
+//! certificate and key; `quic/` endpoints are TLS 1.3 over QUIC, `tls/` TLS over TCP), with
+//! explicit endpoints and no scouting unless the scenario asks.
 //!
 //! Liveliness: the bridge holds a token `formation/<run>/alive/<host>` and one
 //! `formation/<run>/ready/<process>` per process of this host whose iceoryx2 node is alive. The
@@ -65,6 +66,14 @@ fn zenoh_config(hosts: &Hosts, host: &str) -> anyhow::Result<zenoh::Config> {
     for (what, p) in [("hosts.ca", &hosts.ca), ("certificate", &h.cert), ("key", &h.key)] {
         anyhow::ensure!(p.is_file(), "{what} {}: no such file", p.display());
     }
+    if h.listen.iter().chain(&h.connect).any(|e| e.starts_with("tls/")) {
+        // zenoh-link-tls 1.10 reads and writes one rustls stream from two tasks without a lock
+        // (eclipse-zenoh/zenoh#2557); we saw such links drop mid-run ("handshake not complete").
+        tracing::warn!(
+            "host {host}: tls/ endpoints are known to drop links under load in Zenoh 1.10 (unsynchronised TLS \
+             stream); prefer quic/ (TLS 1.3, same certificates)"
+        );
+    }
     let mut c = zenoh::Config::default();
     let mut set = |key: &str, value: serde_json::Value| -> anyhow::Result<()> {
         c.insert_json5(key, &value.to_string()).map_err(|e| anyhow::anyhow!("zenoh config {key}: {e}"))
@@ -73,7 +82,10 @@ fn zenoh_config(hosts: &Hosts, host: &str) -> anyhow::Result<zenoh::Config> {
     set("mode", "peer".into())?;
     set("listen/endpoints", serde_json::json!(h.listen))?;
     set("connect/endpoints", serde_json::json!(h.connect))?;
-    set("connect/retry", serde_json::json!({"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2.0}))?;
+    set(
+        "connect/retry",
+        serde_json::json!({"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2.0}),
+    )?;
     set("scouting/multicast/enabled", hosts.scouting.into())?;
     set("scouting/gossip/enabled", hosts.scouting.into())?;
     set("transport/link/tls/root_ca_certificate", path(&hosts.ca))?;
@@ -127,8 +139,8 @@ struct Counts {
 /// A sample from Zenoh, handed from its callback thread to the loop.
 enum Arrival {
     Data(String, Vec<u8>),
-    Ready(String, bool),
-    Alive(String, bool),
+    Ready(String, String, bool),
+    Alive(String, String, bool),
     Done,
 }
 
@@ -247,14 +259,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
             .wait()
             .map_err(zerr("subscriber"))?
     };
-    let token_name = |key: &str| key.rsplit('/').next().unwrap_or_default().to_string();
+    let token = |key: &str| remote::token_parts(key).map(|(n, i)| (n.to_string(), i.to_string()));
     let _ready_sub = {
         let push = push.clone();
         session
             .liveliness()
-            .declare_subscriber(format!("formation/{run_id}/ready/*"))
+            .declare_subscriber(format!("formation/{run_id}/ready/*/*"))
             .history(true)
-            .callback(move |s| push(Arrival::Ready(token_name(s.key_expr().as_str()), s.kind() == SampleKind::Put)))
+            .callback(move |s| {
+                if let Some((name, instance)) = token(s.key_expr().as_str()) {
+                    push(Arrival::Ready(name, instance, s.kind() == SampleKind::Put));
+                }
+            })
             .wait()
             .map_err(zerr("liveliness subscriber"))?
     };
@@ -262,15 +278,20 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let push = push.clone();
         session
             .liveliness()
-            .declare_subscriber(format!("formation/{run_id}/alive/*"))
+            .declare_subscriber(format!("formation/{run_id}/alive/*/*"))
             .history(true)
-            .callback(move |s| push(Arrival::Alive(token_name(s.key_expr().as_str()), s.kind() == SampleKind::Put)))
+            .callback(move |s| {
+                if let Some((host, instance)) = token(s.key_expr().as_str()) {
+                    push(Arrival::Alive(host, instance, s.kind() == SampleKind::Put));
+                }
+            })
             .wait()
             .map_err(zerr("liveliness subscriber"))?
     };
+    let instance = session.zid().to_string();
     let _alive = session
         .liveliness()
-        .declare_token(remote::alive_key(run_id, &args.host))
+        .declare_token(remote::alive_key(run_id, &args.host, &instance))
         .wait()
         .map_err(zerr("liveliness token"))?;
     let done_publisher = session.declare_publisher(remote::done_key(run_id)).wait().map_err(zerr("publisher"))?;
@@ -367,10 +388,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
                             tracing::debug!("dropped a sample under an unexpected key {key}");
                         }
                     },
-                    Arrival::Ready(name, up) => {
+                    Arrival::Ready(name, zid, up) => {
                         let remote_process = !local_processes.contains(&name);
                         if remote_process {
-                            let what = format!("{name} on host {}", hosts.host_of(&name).unwrap_or("?"));
+                            let what =
+                                format!("{name} on host {} (via instance {zid})", hosts.host_of(&name).unwrap_or("?"));
                             let line = if up { format!("{what} is up") } else { format!("{what} is gone") };
                             if up {
                                 tracing::info!("{line}");
@@ -386,12 +408,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
                             }
                         }
                     }
-                    Arrival::Alive(h, up) if h != args.host => {
+                    Arrival::Alive(h, zid, up) if h != args.host => {
                         let carried = hosts.hosts.get(&h).map(|x| x.processes.join(", ")).unwrap_or_default();
                         let line = if up {
-                            format!("bridge of host {h} joined ({carried})")
+                            format!("bridge of host {h} joined ({carried}; instance {zid})")
                         } else {
-                            format!("bridge of host {h} vanished: {carried} unreachable")
+                            format!("bridge of host {h} vanished (instance {zid}): {carried} unreachable through it")
                         };
                         if up {
                             tracing::info!("{line}");
@@ -416,7 +438,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     if up && !tokens.contains_key(p) {
                         let t = session
                             .liveliness()
-                            .declare_token(remote::ready_key(run_id, p))
+                            .declare_token(remote::ready_key(run_id, p, &instance))
                             .wait()
                             .map_err(zerr("liveliness token"))?;
                         tokens.insert(p.clone(), t);

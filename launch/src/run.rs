@@ -322,7 +322,16 @@ fn record_run(
         if let (Some(b), Some(pl)) = (&bridge_name, place) {
             if name == b {
                 let stats = dir.join(format!("{b}.json")).display().to_string();
-                let args = ["--run-id", &pl.run_id, "--scenario", &scenario_path.display().to_string(), "--host", &pl.host, "--stats", &stats];
+                let args = [
+                    "--run-id",
+                    &pl.run_id,
+                    "--scenario",
+                    &scenario_path.display().to_string(),
+                    "--host",
+                    &pl.host,
+                    "--stats",
+                    &stats,
+                ];
                 return ("formation-bridge", args.iter().map(|s| s.to_string()).collect());
             }
         }
@@ -407,7 +416,12 @@ fn record_run(
     }
 
     if let Some(pl) = place.filter(|p| !p.main) {
-        return host_loop(HostLoop { run_id, dir, pl, config: &config, timer: &timer, ws: &ws, quiet }, &mut sup, &mut children, &|s, n| program(s, n, true));
+        return host_loop(
+            HostLoop { run_id, dir, pl, config: &config, timer: &timer, ws: &ws, quiet },
+            &mut sup,
+            &mut children,
+            &|s, n| program(s, n, true),
+        );
     }
 
     let header = LogHeader {
@@ -549,6 +563,9 @@ fn record_run(
     Ok(RunOutcome { run_id: run_id.to_string(), dir: dir.to_path_buf(), recorded: true })
 }
 
+/// The binary and arguments that (re)start a process.
+type Program<'a> = dyn Fn(&Supervisor, &str) -> (&'static str, Vec<String>) + 'a;
+
 /// What a host without the plant needs while it runs its share.
 struct HostLoop<'a> {
     run_id: &'a str,
@@ -567,7 +584,7 @@ fn host_loop(
     h: HostLoop<'_>,
     sup: &mut Supervisor,
     children: &mut Children,
-    program: &dyn Fn(&Supervisor, &str) -> (&'static str, Vec<String>),
+    program: &Program<'_>,
 ) -> anyhow::Result<RunOutcome> {
     let bridge = format!("bridge-{}", h.pl.host);
     if !h.quiet {

@@ -12,12 +12,12 @@
 //! ca = "certs/ca.pem"          # the CA that signed every host's certificate
 //! [hosts.a]
 //! processes = ["plant", "sensor", "leader", "f1"]
-//! listen = ["tls/192.0.2.1:7447"]
+//! listen = ["quic/192.0.2.1:7447"]
 //! cert = "certs/a.pem"
 //! key = "certs/a.key"
 //! [hosts.b]
 //! processes = ["f2"]
-//! connect = ["tls/192.0.2.1:7447"]
+//! connect = ["quic/192.0.2.1:7447"]
 //! cert = "certs/b.pem"
 //! key = "certs/b.key"
 //! ```
@@ -53,7 +53,7 @@ fn default_lease_ms() -> u64 {
 pub struct Host {
     /// The processes it runs: `plant`, `sensor`, `leader`, `f1`, `f2`, ….
     pub processes: Vec<String>,
-    /// Zenoh endpoints its bridge listens on (`tls/ADDRESS:PORT`).
+    /// Zenoh endpoints its bridge listens on (`quic/ADDRESS:PORT` or `tls/ADDRESS:PORT`).
     #[serde(default)]
     pub listen: Vec<String>,
     /// Zenoh endpoints its bridge connects to.
@@ -98,8 +98,11 @@ impl Hosts {
                 }
             }
             for e in h.listen.iter().chain(&h.connect) {
-                if !e.starts_with("tls/") {
-                    return Err(format!("hosts.{name}: endpoint `{e}`: hosts talk over TLS only (`tls/ADDRESS:PORT`)"));
+                if !e.starts_with("quic/") && !e.starts_with("tls/") {
+                    return Err(format!(
+                        "hosts.{name}: endpoint `{e}`: hosts talk over TLS only: `quic/ADDRESS:PORT` (TLS 1.3 \
+                         over QUIC, recommended) or `tls/ADDRESS:PORT` (TLS over TCP)"
+                    ));
                 }
             }
             if self.hosts.len() > 1 && h.listen.is_empty() && h.connect.is_empty() {
@@ -215,12 +218,12 @@ mod tests {
 ca = "ca.pem"
 [a]
 processes = ["plant", "sensor", "leader", "f1"]
-listen = ["tls/192.0.2.1:7447"]
+listen = ["quic/192.0.2.1:7447"]
 cert = "a.pem"
 key = "a.key"
 [b]
 processes = ["f2"]
-connect = ["tls/192.0.2.1:7447"]
+connect = ["quic/192.0.2.1:7447"]
 cert = "b.pem"
 key = "b.key"
 "#;
@@ -269,6 +272,9 @@ key = "b.key"
         check(&|h| h.hosts.get_mut("b").unwrap().processes.push("f1".into()), false, "already on host `a`");
         check(&|h| h.hosts.get_mut("b").unwrap().processes.push("f9".into()), false, "`f9` is not a process");
         check(&|h| h.hosts.get_mut("b").unwrap().connect = vec!["tcp/192.0.2.1:7447".into()], false, "TLS only");
+        let mut h = two_hosts();
+        h.hosts.get_mut("b").unwrap().connect = vec!["tls/192.0.2.1:7447".into()];
+        assert!(h.validate(&robots(), false).is_ok());
         check(&|h| h.hosts.get_mut("b").unwrap().connect.clear(), false, "give `listen` or `connect`");
         check(
             &|h| {

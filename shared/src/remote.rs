@@ -156,14 +156,26 @@ pub fn key(run_id: &str, topic: &Topic) -> String {
     format!("formation/{run_id}/{}", name.strip_prefix("formation/").unwrap_or(&name))
 }
 
-/// The key of a bridge's liveliness token.
-pub fn alive_key(run_id: &str, host: &str) -> String {
-    format!("formation/{run_id}/alive/{host}")
+/// The key of the liveliness token of one bridge instance (a restarted bridge is another
+/// instance: its predecessor's token may outlive it until the Zenoh lease expires).
+pub fn alive_key(run_id: &str, host: &str, instance: &str) -> String {
+    format!("formation/{run_id}/alive/{host}/{instance}")
 }
 
-/// The key of the liveliness token that says a process is up (ready) on its host.
-pub fn ready_key(run_id: &str, process: &str) -> String {
-    format!("formation/{run_id}/ready/{process}")
+/// The key of the liveliness token that says a process is up (ready) on its host, declared
+/// by bridge instance `instance`.
+pub fn ready_key(run_id: &str, process: &str, instance: &str) -> String {
+    format!("formation/{run_id}/ready/{process}/{instance}")
+}
+
+/// The name (process or host) and the instance of a liveliness key made by [`alive_key`] or
+/// [`ready_key`].
+pub fn token_parts(key: &str) -> Option<(&str, &str)> {
+    let mut it = key.rsplitn(3, '/');
+    let instance = it.next()?;
+    let name = it.next()?;
+    it.next()?;
+    Some((name, instance))
 }
 
 /// The key the main host's bridge puts to when the run is over.
@@ -508,6 +520,8 @@ mod tests {
     fn keys_name_the_run_and_the_topic() {
         assert_eq!(key("r1", &Topic::Measurement), "formation/r1/measurement");
         assert_eq!(key("r1", &Topic::Command("f2".into())), "formation/r1/command/f2");
-        assert_eq!(ready_key("r1", "f2"), "formation/r1/ready/f2");
+        assert_eq!(ready_key("r1", "f2", "z1"), "formation/r1/ready/f2/z1");
+        assert_eq!(token_parts(&alive_key("r1", "b", "z2")), Some(("b", "z2")));
+        assert_eq!(token_parts("x"), None);
     }
 }
