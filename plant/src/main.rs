@@ -37,10 +37,12 @@ struct Args {
     /// on from the tick after it (implies --no-wait).
     #[arg(long, value_name = "LOG")]
     resume_from: Option<std::path::PathBuf>,
-    /// Lockstep: measure the loop-closure latency of every tick (from publishing tick k's
-    /// measurements until every robot's command of tick k is in) and write it as JSON (the
-    /// percentiles and the HDR histogram's buckets, `shared::latency`) after the last tick.
-    /// For benchmarks (`formation-floor`); `formation run` does not pass it.
+    /// Measure the loop-closure latency of every tick (from publishing tick k's measurements
+    /// until every robot's command of tick k is in) and write it as JSON (the percentiles and
+    /// the HDR histogram's buckets, `shared::latency`) after the last tick. Lockstep and
+    /// realtime (there, a tick whose commands are not all in before its deadline has no
+    /// sample: it is a deadline miss). For benchmarks (`formation bench`); `formation run`
+    /// does not pass it.
     #[arg(long, value_name = "FILE")]
     latency_histogram: Option<std::path::PathBuf>,
 }
@@ -379,11 +381,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
                             lp.publish(&measurement, &truth)?;
                         }
                     }
-                    if let (true, Some(path)) = (lp.done, &args.latency_histogram) {
-                        if let Some(h) = latency.take() {
-                            h.write(path)?;
-                        }
-                    }
                 }
                 TimingMode::Realtime => {
                     if id.has_event_from(&g_timer) {
@@ -392,10 +389,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         let late = transport::now_ns() - due;
                         lp.finish(&record, Some(late))?;
                         if !lp.done {
+                            published_ns = transport::now_ns();
                             lp.publish(&measurement, &truth)?;
                             timer.fire_at(due + lp.period_ns)?;
                         }
                     }
+                }
+            }
+            if let (true, Some(path)) = (lp.done, &args.latency_histogram) {
+                if let Some(h) = latency.take() {
+                    h.write(path)?;
                 }
             }
             Ok(())
