@@ -1,5 +1,6 @@
 //! Micro-benchmarks of the control core: one follower controller step (two EKF updates, the
-//! Riccati solve and the gain), the Riccati solvers alone, and one simulated tick of paper-part3.
+//! Riccati solve and the gain), one EKF predict + update, the Riccati solvers alone, one IOAA
+//! step of the leader, and one simulated tick of paper-part3.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use shared::controllers::{FollowerController, LeaderController};
@@ -40,6 +41,82 @@ fn follower_step(c: &mut Criterion) {
                 f = FollowerController::new(&s, 0);
             }
             black_box(out)
+        })
+    });
+}
+
+fn ekf(c: &mut Criterion) {
+    use shared::ekf::Ekf;
+    let s = scenario();
+    // 400 real measurements (truth of f1) and the commands the plant applied, replayed.
+    let mut sim = Simulation::new(&s);
+    let mut zs = Vec::new();
+    let mut us = Vec::new();
+    for _ in 0..400 {
+        let tick = sim.step();
+        zs.push(tick.rows[1].truth);
+        us.push(tick.rows[1].command);
+    }
+    let fresh = || Ekf::new(zs[0], s.observer_noise());
+    c.bench_function("EKF update (eqs. 4, 6)", |b| {
+        let mut e = fresh();
+        let mut i = 0;
+        b.iter(|| {
+            e.update(black_box(&zs[i]));
+            i = (i + 1) % zs.len();
+            black_box(e.s)
+        })
+    });
+    c.bench_function("EKF predict + update (eqs. 3-6)", |b| {
+        let mut e = fresh();
+        let mut i = 0;
+        b.iter(|| {
+            e.predict(black_box(&us[i]), s.period);
+            e.update(black_box(&zs[i]));
+            i = (i + 1) % zs.len();
+            if i == 0 {
+                e = fresh();
+            }
+            black_box(e.s)
+        })
+    });
+}
+
+fn ioaa(c: &mut Criterion) {
+    use shared::ioaa::Ioaa;
+    use shared::reference::Slot;
+    use shared::sensor::scan;
+    let s = scenario();
+    let obstacles = s.obstacle_points();
+    // The leader's true poses of the whole run of paper-part3 and the sensor's scans from them
+    // (the obstacles come into range and the formation reshapes), replayed from tick 0.
+    let mut sim = Simulation::new(&s);
+    let mut poses = Vec::new();
+    let mut scans = Vec::new();
+    while !sim.done() {
+        let tick = sim.step();
+        let mut r = Vec::new();
+        scan(&tick.rows[0].truth, &obstacles, s.ioaa.d_l, &mut r);
+        poses.push(tick.rows[0].truth);
+        scans.push(r);
+    }
+    let in_range = scans.iter().filter(|r| !r.is_empty()).count();
+    assert!(in_range > 0, "paper-part3: no obstacle ever in range");
+    let nominal: Vec<Slot> = s.followers.iter().map(|f| Slot { l: f.l, phi: f.phi }).collect();
+    let fresh = || Ioaa::new(s.ioaa_config(), nominal.clone());
+    // The plan is the leader's path from here on: the recorded poses (what the leader's
+    // profile yields, without detour), called only when a new obstacle is latched.
+    c.bench_function("IOAA step (paper-part3 run replayed)", |b| {
+        let mut io = fresh();
+        let mut k = 0usize;
+        b.iter(|| {
+            let n = io.step(k as u64, black_box(&poses[k]), black_box(&scans[k]), &mut || poses[k..].to_vec()).len();
+            k += 1;
+            if k == poses.len() {
+                k = 0;
+                io = fresh();
+            }
+            black_box(n)
         })
     });
 }
@@ -103,5 +180,5 @@ fn safety(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, follower_step, riccati, sim_tick, safety);
+criterion_group!(benches, follower_step, ekf, riccati, ioaa, sim_tick, safety);
 criterion_main!(benches);
