@@ -19,7 +19,7 @@ struct Namespace(String);
 impl Drop for Namespace {
     fn drop(&mut self) {
         if let Err(e) = transport::remove_namespace(&self.0) {
-            eprintln!("formation-floor: removing the namespace of run {}: {e}", self.0);
+            eprintln!("formation-bench: removing the namespace of run {}: {e}", self.0);
         }
     }
 }
@@ -124,7 +124,7 @@ fn record(
     let ready = transport::listener(&node, events::READY)?;
     let start = transport::notifier(&node, events::START)?;
     let timer = Timer::new()?;
-    let latency_path = std::env::temp_dir().join(format!("formation-floor-{run_id}-latency.json"));
+    let latency_path = std::env::temp_dir().join(format!("formation-bench-{run_id}-latency.json"));
     let _latency_file = TempFile(latency_path.clone());
 
     let common = |role: RoleKind, index: usize| -> Vec<String> {
@@ -137,7 +137,7 @@ fn record(
             &index.to_string(),
             "--followers",
             &followers.to_string(),
-            "--ticks",
+            "--role-ticks",
             &ticks.to_string(),
         ]
         .iter()

@@ -1,15 +1,18 @@
-//! `formation-floor`: the floor of the lockstep chain, timed against the real system.
+//! `formation-bench` (also `formation bench`): the benchmarks of issue 5.
 //!
 //! One lockstep tick of `formation run` is a chain of blocking wake-ups over iceoryx2: plant →
 //! (truth) sensor → (scan) leader → (leader state) followers → (commands) plant, with the
 //! plant's record going to the recorder, which acks with progress. The floor is that chain with
 //! the same processes, services, QoS, payload types and sizes and the same WaitSet pattern, but
-//! no control work: what it costs is the transport and the wake-ups alone. This binary runs the
-//! floor and the real `formation run paper-part3 --mode lockstep --quiet --set duration=D`
-//! alternately and prints the ticks per second of both and their ratio.
+//! no control work: what it costs is the transport and the wake-ups alone. The baseline is the
+//! same chain over Unix domain sockets with bincode frames. This binary measures the real
+//! system's loop-closure latency against both, the realtime tick timing, how the cost grows
+//! with the followers, and runs the criterion micro-benchmarks (`measure`, `micro`, `plot`).
 
 mod floor;
 mod measure;
+mod micro;
+mod plot;
 mod procs;
 mod real;
 mod roles;
@@ -20,64 +23,95 @@ use clap::Parser;
 use roles::{RoleArgs, RoleKind};
 use shared::messages::{CommandWire, LeaderState, MAX_ROBOTS, Measurement, Progress, Record, Scan, Truth};
 use shared::scenario::Scenario;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-/// The floor of the lockstep chain against `formation run`.
+/// Benchmarks of the formation system (release build; `formation bench` runs this).
 ///
-/// Runs, alternately and `--repeat` times each: (a) the floor, i.e. plant, obstacle sensor,
-/// leader and one process per follower over the real iceoryx2 services and payloads but with no
-/// control work (this executable re-executed in each role, the recorder in this process), for
-/// `--ticks` ticks; (b) the real system, `formation run paper-part3 --mode lockstep --quiet --set
-/// duration=D` with the binaries next to this one. Prints ticks, wall seconds (start event to
-/// last record, as `formation run` times it), ticks/s and µs per tick of every run, the CPU
-/// seconds of every process, the medians and the ratio real/floor of the per-tick time.
+/// Without a section flag it runs every section: `--latency` (loop-closure latency of the real
+/// system, `loop`, against the raw iceoryx2 chain with no control work, `floor`, and the same
+/// chain over Unix domain sockets, `uds`, in lockstep, interleaved), `--realtime` (a realtime
+/// paper-part3 run: tick period error, wake-up lateness, deadline misses, loop closure),
+/// `--scaling` (for each follower count: lockstep ticks/s and loop p99, and a realtime run's
+/// deadline misses, CPU %, RSS and shared memory; a PNG plot), `--micro` (the criterion
+/// benches through `cargo bench`). `--quick` makes every section small (a few minutes in all).
+/// `--throughput` is the older floor-vs-real ticks/s comparison alone.
+///
+/// Progress goes to stderr, the tables to stdout; `--json`, `--markdown` and `--plot` write
+/// files.
 #[derive(Debug, Parser)]
-#[command(name = "formation-floor", version, about, long_about)]
+#[command(name = "formation-bench", version, about, long_about)]
 pub(crate) struct Cli {
-    /// Ticks of each floor run.
-    #[arg(long, default_value_t = 20000, value_name = "T")]
-    pub(crate) ticks: u64,
-    /// Followers of the floor (the real run has paper-part3's two).
+    /// Loop-closure latency: loop, floor and uds.
+    #[arg(long)]
+    pub(crate) latency: bool,
+    /// A realtime paper-part3 run: period error, deadline misses, loop closure.
+    #[arg(long)]
+    pub(crate) realtime: bool,
+    /// Scaling over `--followers-list`.
+    #[arg(long)]
+    pub(crate) scaling: bool,
+    /// The criterion micro-benchmarks (`cargo bench -p formation-shared`).
+    #[arg(long)]
+    pub(crate) micro: bool,
+    /// Leave the micro-benchmarks out of a run of every section.
+    #[arg(long)]
+    pub(crate) no_micro: bool,
+    /// Floor vs real lockstep ticks/s alone (runs `--repeat` of each, interleaved).
+    #[arg(long)]
+    pub(crate) throughput: bool,
+    /// Every section small: 3000 ticks, 10 s realtime, followers 1,4,16,64 with 500 lockstep
+    /// ticks and 5 s realtime each, short criterion runs. Explicit flags still win.
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Ticks of each lockstep latency run [default: 20000; quick: 3000].
+    #[arg(long, value_name = "T")]
+    pub(crate) ticks: Option<u64>,
+    /// Runs of each chain, interleaved loop, floor, uds, … [default: 5; quick: 1].
+    #[arg(long, value_name = "R")]
+    pub(crate) repeat: Option<usize>,
+    /// Followers of the floor and uds chains in `--latency` (the real run has paper-part3's
+    /// two).
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub(crate) followers: usize,
-    /// Simulated seconds of each real run (`--set duration=D`); default T × 0.01 s, i.e. T + 1
-    /// ticks.
+    /// Seconds of the `--realtime` run (600 for the 10-minute run) [default: 120; quick: 10].
+    #[arg(long, value_name = "S")]
+    pub(crate) realtime_seconds: Option<f64>,
+    /// Follower counts of `--scaling`, 1 to 64 [default: 1,2,4,8,16,32,64; quick: 1,4,16,64].
+    #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
+    pub(crate) followers_list: Option<Vec<usize>>,
+    /// Lockstep ticks of each scaling run [default: 3000; quick: 500].
+    #[arg(long, value_name = "T")]
+    pub(crate) scaling_ticks: Option<u64>,
+    /// Seconds of each scaling realtime run [default: 10; quick: 5].
+    #[arg(long, value_name = "S")]
+    pub(crate) scaling_realtime_seconds: Option<f64>,
+    /// Simulated seconds of each real run of `--throughput` (`--set duration=D`); default T ×
+    /// 0.01 s, i.e. T + 1 ticks.
     #[arg(long, value_name = "D")]
     pub(crate) duration: Option<f64>,
-    /// Runs of each kind, interleaved floor, real, floor, real, ….
-    #[arg(long, default_value_t = 3, value_name = "R")]
-    pub(crate) repeat: usize,
-    /// Skip the real system.
+    /// Skip the real system (`--throughput`, `--latency`).
     #[arg(long)]
     pub(crate) floor_only: bool,
     /// Seconds the floor's processes have to come up.
     #[arg(long, default_value_t = 15.0, value_name = "S")]
     pub(crate) startup_timeout: f64,
     /// Seconds without progress after which a run counts as stalled (deadlocked) and is stopped:
-    /// no record (floor) or no CPU time used by any process of the run (real). Stalled runs are
-    /// listed, left out of the medians, and make the exit status 1.
+    /// no record (floor) or no CPU time used by any process of the run (real).
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     pub(crate) stall: f64,
-    /// Loop-closure latency instead of throughput: HDR histograms of the time from the plant
-    /// publishing tick k until every command of tick k is back, for `loop` (the real system,
-    /// `plant --latency-histogram`) and `floor`; prints p50/p90/p99/p99.9/max and loop/floor.
-    #[arg(long)]
-    pub(crate) latency: bool,
-    /// Scaling: for each follower count of `--followers-list`, lockstep ticks/s, loop p99, CPU %,
-    /// RSS and shared memory of the floor and of the real system (paper-part1 with N followers
-    /// on a wedge).
-    #[arg(long)]
-    pub(crate) scaling: bool,
-    /// Follower counts of `--scaling` (1 to 64).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", value_name = "N,N,...")]
-    pub(crate) followers_list: Vec<usize>,
-    /// Small and fast (a smoke test): 300 ticks, one run each, `--followers-list 1,2`.
-    #[arg(long)]
-    pub(crate) quick: bool,
-    /// Also write the results as JSON to FILE (`--latency`, `--scaling`).
+    /// Write the results as JSON to FILE (keys `loop`, `floor`, `uds`, `realtime`, `scaling`,
+    /// `micro`, `machine`).
     #[arg(long, value_name = "FILE")]
-    pub(crate) json: Option<std::path::PathBuf>,
+    pub(crate) json: Option<PathBuf>,
+    /// Write the tables as Markdown to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) markdown: Option<PathBuf>,
+    /// Where the scaling plot goes (PNG) [default: beside `--json` or `--markdown` as
+    /// `<name>.png`, else `formation-bench.png`].
+    #[arg(long, value_name = "FILE")]
+    pub(crate) plot: Option<PathBuf>,
     /// Internal: run as one of the floor's processes.
     #[arg(long, hide = true, value_enum)]
     pub(crate) role: Option<RoleKind>,
@@ -96,12 +130,15 @@ pub(crate) struct Cli {
     /// Internal: the robot index of a follower role.
     #[arg(long, hide = true, default_value_t = 0)]
     pub(crate) index: usize,
+    /// Internal: ticks of a role's run.
+    #[arg(long = "role-ticks", hide = true, default_value_t = 0)]
+    pub(crate) role_ticks: u64,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(kind) = cli.role {
-        let name = format!("formation-floor {}", kind.as_str());
+        let name = format!("formation-bench {}", kind.as_str());
         return shared::process::main_with(&name, || {
             let run_id = cli.run_id.clone().context("--role needs --run-id")?;
             roles::run(
@@ -110,14 +147,14 @@ fn main() -> ExitCode {
                     run_id,
                     index: cli.index,
                     followers: cli.followers,
-                    ticks: cli.ticks,
+                    ticks: cli.role_ticks,
                     latency_file: cli.latency_file.clone(),
                 },
             )
         });
     }
     if let Some(kind) = cli.uds_role {
-        return shared::process::main_with("formation-floor uds", || {
+        return shared::process::main_with("formation-bench uds", || {
             let dir = cli.uds_dir.clone().context("--uds-role needs --uds-dir")?;
             uds::role(
                 kind,
@@ -125,17 +162,22 @@ fn main() -> ExitCode {
                     dir,
                     index: cli.index,
                     followers: cli.followers,
-                    ticks: cli.ticks,
+                    ticks: cli.role_ticks,
                     latency_file: cli.latency_file.clone(),
                 },
             )
         });
     }
-    let r = if cli.latency || cli.scaling { measure::main(&cli) } else { bench(&cli) };
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "formation-bench: warning: this is a debug build; its figures say little (cargo build --release --workspace)"
+        );
+    }
+    let r = if cli.throughput { bench(&cli) } else { measure::main(&cli) };
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("formation-floor: error: {e:#}");
+            eprintln!("formation-bench: error: {e:#}");
             ExitCode::from(1)
         }
     }
@@ -173,18 +215,20 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench(cli: &Cli) -> anyhow::Result<()> {
-    anyhow::ensure!(cli.ticks >= 1, "--ticks must be at least 1");
+    let ticks = cli.ticks.unwrap_or(20000);
+    let repeat = cli.repeat.unwrap_or(3);
+    anyhow::ensure!(ticks >= 1, "--ticks must be at least 1");
     anyhow::ensure!(cli.followers < MAX_ROBOTS, "--followers: at most {}", MAX_ROBOTS - 1);
-    anyhow::ensure!(cli.repeat >= 1, "--repeat must be at least 1");
+    anyhow::ensure!(repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(cli.startup_timeout.is_finite() && cli.startup_timeout > 0.0, "--startup-timeout must be > 0");
     anyhow::ensure!(cli.stall.is_finite() && cli.stall > 0.0, "--stall must be > 0");
     let startup = Duration::from_secs_f64(cli.startup_timeout);
     let stall = Duration::from_secs_f64(cli.stall);
-    let exe = std::env::current_exe().context("locating formation-floor")?;
+    let exe = std::env::current_exe().context("locating formation-bench")?;
     let bin_dir = real::bin_dir()?;
 
     let base = Scenario::load("paper-part3", &[]).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let duration = cli.duration.unwrap_or_else(|| (cli.ticks as f64 * base.period * 1e6).round() / 1e6);
+    let duration = cli.duration.unwrap_or_else(|| (ticks as f64 * base.period * 1e6).round() / 1e6);
     let real_scenario = if cli.floor_only {
         None
     } else {
@@ -194,8 +238,8 @@ fn bench(cli: &Cli) -> anyhow::Result<()> {
 
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
-    println!("formation-floor: lockstep chain floor vs the real system, {} runs each, interleaved", cli.repeat);
-    println!("  floor: {} followers, {} ticks per run, no control work", cli.followers, cli.ticks);
+    println!("formation-bench: lockstep chain floor vs the real system, {} runs each, interleaved", repeat);
+    println!("  floor: {} followers, {} ticks per run, no control work", cli.followers, ticks);
     match &real_scenario {
         None => println!("  real:  skipped (--floor-only)"),
         Some(s) => {
@@ -225,8 +269,8 @@ fn bench(cli: &Cli) -> anyhow::Result<()> {
 
     let mut floors = Vec::new();
     let mut reals = Vec::new();
-    for n in 1..=cli.repeat {
-        let f = floor::run(&exe, cli.followers, cli.ticks, startup, stall)?;
+    for n in 1..=repeat {
+        let f = floor::run(&exe, cli.followers, ticks, startup, stall)?;
         if f.stalled {
             println!("floor {n}: STALLED after {} ticks: no record for {:?} (run {})", f.ticks, stall, f.run_id);
         } else {
@@ -241,7 +285,7 @@ fn bench(cli: &Cli) -> anyhow::Result<()> {
             stalled: f.stalled,
         });
         if !cli.floor_only {
-            let r = real::run(&bin_dir, "paper-part3", duration, n, stall, false)?;
+            let r = real::run(&bin_dir, "paper-part3", real::Mode::Lockstep, duration, n, stall, false)?;
             if r.stalled {
                 println!(
                     "real {n}: STALLED after {} recorded ticks: no process used CPU for {:?}, all blocked (run {})",

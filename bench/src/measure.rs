@@ -1,39 +1,83 @@
-//! `--latency` and `--scaling`: loop-closure latency histograms of the real system and the
-//! floor, and how ticks/s, latency, CPU, memory and shared memory grow with the followers.
+//! The sections of `formation-bench`: loop-closure latency of the real system against the
+//! floor and the Unix-socket baseline, the realtime tick timing, scaling with the followers,
+//! the criterion micro-benchmarks; and their JSON, Markdown and PNG output.
 
-use crate::{Cli, floor, real, uds};
+use crate::real::{self, Mode, RealOutcome};
+use crate::{Cli, floor, micro, plot, uds};
 use anyhow::Context;
+use serde::Serialize;
 use serde_json::{Value, json};
 use shared::latency::{Latency, Percentiles};
 use shared::messages::MAX_ROBOTS;
 use shared::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-/// Most followers `--scaling` takes.
+/// Most followers `--scaling` takes (the services are sized for `MAX_ROBOTS` robots).
 pub const MAX_FOLLOWERS: usize = 64;
+
+/// Longest realtime run the options take (s).
+const MAX_REALTIME_S: f64 = 3600.0;
 
 /// What the options come to, checked before anything starts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
-    /// Ticks of each run.
+    /// Sections to run.
+    pub latency: bool,
+    /// A realtime paper-part3 run.
+    pub realtime: bool,
+    /// Scaling over `followers`.
+    pub scaling: bool,
+    /// The criterion benches.
+    pub micro: bool,
+    /// Ticks of each lockstep latency run.
     pub ticks: u64,
-    /// Runs of each kind.
+    /// Runs of each chain.
     pub repeat: usize,
+    /// Seconds of the realtime run.
+    pub realtime_s: f64,
     /// Follower counts of the scaling runs.
     pub followers: Vec<usize>,
+    /// Lockstep ticks of each scaling run.
+    pub scaling_ticks: u64,
+    /// Seconds of each scaling realtime run.
+    pub scaling_realtime_s: f64,
+    /// Short criterion runs.
+    pub quick: bool,
+}
+
+fn seconds(flag: &str, s: f64) -> anyhow::Result<f64> {
+    anyhow::ensure!(
+        s.is_finite() && (0.1..=MAX_REALTIME_S).contains(&s),
+        "{flag} {s}: give 0.1 to {MAX_REALTIME_S} seconds"
+    );
+    Ok(s)
 }
 
 /// Checks the options; bad input is an error here, before any process starts.
 pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
-    let (ticks, repeat, mut followers) =
-        if cli.quick { (300, 1, vec![1, 2]) } else { (cli.ticks, cli.repeat, cli.followers_list.clone()) };
+    let q = cli.quick;
+    let any = cli.latency || cli.realtime || cli.scaling || cli.micro;
+    let ticks = cli.ticks.unwrap_or(if q { 3000 } else { 20000 });
+    let repeat = cli.repeat.unwrap_or(if q { 1 } else { 5 });
+    let realtime_s = seconds("--realtime-seconds", cli.realtime_seconds.unwrap_or(if q { 10.0 } else { 120.0 }))?;
+    let scaling_ticks = cli.scaling_ticks.unwrap_or(if q { 500 } else { 3000 });
+    let scaling_realtime_s =
+        seconds("--scaling-realtime-seconds", cli.scaling_realtime_seconds.unwrap_or(if q { 5.0 } else { 10.0 }))?;
+    let mut followers =
+        cli.followers_list.clone().unwrap_or_else(|| if q { vec![1, 4, 16, 64] } else { vec![1, 2, 4, 8, 16, 32, 64] });
     anyhow::ensure!(ticks >= 1, "--ticks must be at least 1");
+    anyhow::ensure!(scaling_ticks >= 1, "--scaling-ticks must be at least 1");
     anyhow::ensure!(repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(!followers.is_empty(), "--followers-list is empty");
     let limit = MAX_FOLLOWERS.min(MAX_ROBOTS - 1);
     for &n in &followers {
-        anyhow::ensure!((1..=limit).contains(&n), "--followers-list: {n} followers: give 1 to {limit}");
+        anyhow::ensure!(
+            (1..=limit).contains(&n),
+            "--followers-list: {n} followers: give 1 to {limit} (the services are sized for {MAX_ROBOTS} robots)"
+        );
     }
     anyhow::ensure!(
         (1..=limit).contains(&cli.followers),
@@ -42,11 +86,29 @@ pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
     );
     anyhow::ensure!(cli.startup_timeout.is_finite() && cli.startup_timeout > 0.0, "--startup-timeout must be > 0");
     anyhow::ensure!(cli.stall.is_finite() && cli.stall > 0.0, "--stall must be > 0");
+    anyhow::ensure!(!(cli.micro && cli.no_micro), "--micro and --no-micro contradict each other");
+    followers.sort_unstable();
     followers.dedup();
-    Ok(Plan { ticks, repeat, followers })
+    for &n in &followers {
+        Scenario::from_toml(&wedge_scenario(n), &format!("the wedge of {n} followers"), &[])
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(Plan {
+        latency: cli.latency || !any,
+        realtime: cli.realtime || !any,
+        scaling: cli.scaling || !any,
+        micro: cli.micro || (!any && !cli.no_micro),
+        ticks,
+        repeat,
+        realtime_s,
+        followers,
+        scaling_ticks,
+        scaling_realtime_s,
+        quick: q,
+    })
 }
 
-/// The machine: nproc, CPU model, kernel.
+/// The machine: nproc, CPU model, kernel, load average.
 pub fn machine() -> Value {
     let nproc = std::thread::available_parallelism().map_or(0, |n| n.get());
     let model = std::fs::read_to_string("/proc/cpuinfo")
@@ -57,7 +119,17 @@ pub fn machine() -> Value {
         })
         .unwrap_or_default();
     let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default().trim().to_string();
-    json!({ "nproc": nproc, "model_name": model, "kernel": kernel })
+    json!({ "nproc": nproc, "model_name": model, "kernel": kernel, "load_average_start": load_average() })
+}
+
+/// The 1, 5 and 15 minute load averages.
+fn load_average() -> Vec<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .unwrap_or_default()
+        .split_whitespace()
+        .take(3)
+        .filter_map(|v| v.parse().ok())
+        .collect()
 }
 
 fn percentiles_json(p: &Percentiles) -> Value {
@@ -65,13 +137,6 @@ fn percentiles_json(p: &Percentiles) -> Value {
         "p50_us": p.p50_us, "p90_us": p.p90_us, "p99_us": p.p99_us,
         "p999_us": p.p999_us, "max_us": p.max_us, "samples": p.samples,
     })
-}
-
-fn print_row(name: &str, p: &Percentiles) {
-    println!(
-        "{name:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9}",
-        p.p50_us, p.p90_us, p.p99_us, p.p999_us, p.max_us, p.samples
-    );
 }
 
 /// A scenario file of paper-part1 with `n` followers on a wedge behind the leader.
@@ -102,156 +167,402 @@ impl Drop for TempPath {
     }
 }
 
-/// Runs `--latency` and/or `--scaling`.
+/// Progress on stderr, with the time since the start.
+struct Progress(Instant);
+
+impl Progress {
+    fn say(&self, what: &str) {
+        eprintln!("[{:>7.1} s] {what}", self.0.elapsed().as_secs_f64());
+    }
+}
+
+/// One follower count of the scaling section.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingRow {
+    /// Followers N.
+    pub followers: usize,
+    /// Processes of the realtime run (formation, plant, sensor, leader, N followers).
+    pub processes: usize,
+    /// Lockstep ticks per second of the real system (paper-part1, N followers on a wedge).
+    pub lockstep_ticks_per_s: f64,
+    /// Its wall time per tick (µs).
+    pub lockstep_us_per_tick: f64,
+    /// Its loop-closure p99 (µs).
+    pub loop_p99_us: Option<f64>,
+    /// CPU of its processes over its wall time (%, 100 = one core).
+    pub lockstep_cpu_percent: f64,
+    /// Lockstep ticks per second of the floor with N followers.
+    pub floor_ticks_per_s: f64,
+    /// The floor's loop-closure p99 (µs).
+    pub floor_loop_p99_us: Option<f64>,
+    /// Deadline misses of the realtime run (summed over the robots).
+    pub realtime_misses: u64,
+    /// Ticks of the realtime run.
+    pub realtime_ticks: u64,
+    /// The realtime run's tick period error p99 (µs).
+    pub realtime_period_error_p99_us: f64,
+    /// The realtime run's loop-closure p99 (µs).
+    pub realtime_loop_p99_us: Option<f64>,
+    /// CPU of the realtime run's process tree over its wall time (%, 100 = one core).
+    pub cpu_percent: f64,
+    /// Largest VmRSS sum of the realtime run's processes in one sample (MB).
+    pub rss_mb_total: f64,
+    /// That over the processes (MB).
+    pub rss_mb_per_process: f64,
+    /// Largest /dev/shm use of the realtime run (MB).
+    pub shm_mb: f64,
+    /// The floor's VmRSS sum (MB).
+    pub floor_rss_mb_total: f64,
+    /// The floor's /dev/shm use (MB).
+    pub floor_shm_mb: f64,
+}
+
+/// The realtime section's figures.
+#[derive(Debug)]
+struct RealtimeResult {
+    period_error: Percentiles,
+    wakeup_late: Percentiles,
+    loop_closure: Option<Percentiles>,
+    misses: u64,
+    ticks: u64,
+    seconds: f64,
+    cpu_percent: f64,
+}
+
+/// Everything measured, for the JSON, the Markdown and the plot.
+#[derive(Debug, Default)]
+struct Results {
+    /// loop, floor, uds.
+    latency: Option<[Percentiles; 3]>,
+    realtime: Option<RealtimeResult>,
+    scaling: Vec<ScalingRow>,
+    micro: Option<(BTreeMap<String, f64>, Option<String>)>,
+}
+
+fn cpu_sum(c: &[(String, f64)]) -> f64 {
+    c.iter().map(|c| c.1).filter(|c| c.is_finite()).sum()
+}
+
+/// A real run that must not stall.
+#[allow(clippy::too_many_arguments)]
+fn real_run(
+    bin_dir: &Path,
+    scenario: &str,
+    mode: Mode,
+    duration: f64,
+    tag: usize,
+    stall: Duration,
+) -> anyhow::Result<RealOutcome> {
+    let r = real::run(bin_dir, scenario, mode, duration, tag, stall, true)?;
+    anyhow::ensure!(!r.stalled, "real run {} ({scenario}, {mode:?}) stalled after {} ticks", r.run_id, r.ticks);
+    Ok(r)
+}
+
+/// A floor run, done again (up to 3 times) if it stalls: the floor's plant has no watchdog,
+/// so a notification iceoryx2 loses (see the real plant) stalls it, rarely.
+fn floor_run(
+    exe: &Path,
+    followers: usize,
+    ticks: u64,
+    startup: Duration,
+    stall: Duration,
+    p: &Progress,
+) -> anyhow::Result<floor::FloorOutcome> {
+    for attempt in 1..=3 {
+        let f = floor::run(exe, followers, ticks, startup, stall)?;
+        if !f.stalled {
+            return Ok(f);
+        }
+        p.say(&format!(
+            "floor, {followers} followers: STALLED after {} ticks (run {}), attempt {attempt}",
+            f.ticks, f.run_id
+        ));
+    }
+    anyhow::bail!("floor runs with {followers} followers stalled 3 times")
+}
+
+/// Runs the sections of the plan.
 pub fn main(cli: &Cli) -> anyhow::Result<()> {
     let plan = plan(cli)?;
+    let p = Progress(Instant::now());
     let startup = Duration::from_secs_f64(cli.startup_timeout);
     let stall = Duration::from_secs_f64(cli.stall);
-    let exe = std::env::current_exe().context("locating formation-floor")?;
+    let exe = std::env::current_exe().context("locating formation-bench")?;
     let bin_dir = real::bin_dir()?;
     let base = Scenario::load("paper-part3", &[]).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let duration = cli.duration.unwrap_or_else(|| (plan.ticks as f64 * base.period * 1e6).round() / 1e6);
-    let mut out = serde_json::Map::new();
-    out.insert("machine".into(), machine());
+    let lockstep_duration = |ticks: u64| (ticks as f64 * base.period * 1e6).round() / 1e6;
+    let mut res = Results::default();
+    let mut machine = machine();
+    p.say(&format!("formation-bench: machine {machine}; plan {plan:?}"));
 
-    if cli.latency {
+    if plan.latency {
         let (mut floor_l, mut loop_l, mut uds_l) = (Latency::new(), Latency::new(), Latency::new());
         for n in 1..=plan.repeat {
-            let f = floor::run(&exe, cli.followers, plan.ticks, startup, stall)?;
-            anyhow::ensure!(!f.stalled, "floor run {} stalled after {} ticks", f.run_id, f.ticks);
-            println!("floor {n}: {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id);
-            if let Some(l) = &f.latency {
-                floor_l.merge(l);
-            }
-            let u = uds::run(&exe, cli.followers, plan.ticks, n, stall)?;
-            println!("uds {n}: {} ticks in {:.3} s, {:.0} ticks/s", u.ticks, u.wall_s, u.ticks as f64 / u.wall_s);
-            uds_l.merge(&u.latency);
             if !cli.floor_only {
-                let r = real::run(&bin_dir, "paper-part3", duration, n, stall, true)?;
-                anyhow::ensure!(!r.stalled, "real run {} stalled after {} ticks", r.run_id, r.ticks);
-                println!("real {n}: {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id);
+                p.say(&format!("latency {n}/{}: loop (formation run paper-part3, {} ticks)", plan.repeat, plan.ticks));
+                let r = real_run(&bin_dir, "paper-part3", Mode::Lockstep, lockstep_duration(plan.ticks), n, stall)?;
+                p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
                 if let Some(l) = &r.latency {
                     loop_l.merge(l);
                 }
             }
+            p.say(&format!("latency {n}/{}: floor ({} followers)", plan.repeat, cli.followers));
+            let f = floor_run(&exe, cli.followers, plan.ticks, startup, stall, &p)?;
+            p.say(&format!("  {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id));
+            if let Some(l) = &f.latency {
+                floor_l.merge(l);
+            }
+            p.say(&format!("latency {n}/{}: uds", plan.repeat));
+            let u = uds::run(&exe, cli.followers, plan.ticks, n, stall)?;
+            p.say(&format!("  {} ticks in {:.3} s", u.ticks, u.wall_s));
+            uds_l.merge(&u.latency);
         }
-        let (fp, lp, up) = (floor_l.percentiles(), loop_l.percentiles(), uds_l.percentiles());
-        println!(
-            "loop-closure latency (µs), plant publishes tick k → every command of tick k back; {} run(s) of {} ticks",
-            plan.repeat, plan.ticks
-        );
-        println!("{:<8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}", "", "p50", "p90", "p99", "p99.9", "max", "samples");
-        if !cli.floor_only {
-            print_row("loop", &lp);
-        }
-        print_row("floor", &fp);
-        print_row("uds", &up);
-        if !cli.floor_only && fp.p50_us > 0.0 {
-            println!(
-                "loop/floor: p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x",
-                lp.p50_us / fp.p50_us,
-                lp.p99_us / fp.p99_us,
-                lp.p999_us / fp.p999_us
-            );
-            println!(
-                "loop/uds:   p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x",
-                lp.p50_us / up.p50_us,
-                lp.p99_us / up.p99_us,
-                lp.p999_us / up.p999_us
-            );
-        }
-        println!("floor/uds:  p50 {:.2}x, p99 {:.2}x", fp.p50_us / up.p50_us, fp.p99_us / up.p99_us);
-        out.insert("loop".into(), if cli.floor_only { Value::Null } else { percentiles_json(&lp) });
-        out.insert("floor".into(), percentiles_json(&fp));
-        out.insert("uds".into(), percentiles_json(&up));
+        res.latency = Some([loop_l.percentiles(), floor_l.percentiles(), uds_l.percentiles()]);
     }
 
-    if cli.scaling {
-        let mut rows = Vec::new();
-        println!();
-        println!(
-            "{:<6} {:>9} {:>10} {:>10} {:>8} {:>9} {:>8}",
-            "system", "followers", "ticks/s", "p99 µs", "CPU %", "RSS MB", "shm MB"
-        );
+    if plan.realtime {
+        p.say(&format!("realtime: formation run paper-part3 --mode realtime, {} s", plan.realtime_s));
+        let r = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.realtime_s, 0, stall)?;
+        let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
+        p.say(&format!("  {} ticks, {} deadline misses (run {})", r.ticks, rt.deadline_misses, r.run_id));
+        res.realtime = Some(RealtimeResult {
+            period_error: rt.period_error.percentiles(),
+            wakeup_late: rt.wakeup_late.percentiles(),
+            loop_closure: r.latency.as_ref().map(Latency::percentiles),
+            misses: rt.deadline_misses,
+            ticks: r.ticks,
+            seconds: plan.realtime_s,
+            cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
+        });
+    }
+
+    if plan.scaling {
         let dir = std::env::temp_dir();
         for &n in &plan.followers {
-            // The floor's plant has no watchdog: a notification iceoryx2 loses (see the real
-            // plant) stalls it, rarely; such a run is reported and done again, up to 3 times.
-            let mut attempt = 1;
-            let f = loop {
-                let f = floor::run(&exe, n, plan.ticks, startup, stall)?;
-                if !f.stalled {
-                    break f;
-                }
-                println!("floor, {n} followers: STALLED after {} ticks (run {}), attempt {attempt}", f.ticks, f.run_id);
-                anyhow::ensure!(attempt < 3, "floor runs with {n} followers stalled {attempt} times");
-                attempt += 1;
+            let path = TempPath(dir.join(format!("formation-bench-{}-wedge{n}.toml", std::process::id())));
+            std::fs::write(&path.0, wedge_scenario(n)).with_context(|| format!("writing {}", path.0.display()))?;
+            let scenario = path.0.display().to_string();
+            p.say(&format!("scaling, {n} followers: floor, {} lockstep ticks", plan.scaling_ticks));
+            let f = floor_run(&exe, n, plan.scaling_ticks, startup, stall, &p)?;
+            p.say(&format!("  {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id));
+            p.say(&format!("scaling, {n} followers: real, {} lockstep ticks", plan.scaling_ticks));
+            let l = real_run(&bin_dir, &scenario, Mode::Lockstep, lockstep_duration(plan.scaling_ticks), n, stall)?;
+            p.say(&format!("  {} ticks in {:.3} s (run {})", l.ticks, l.wall_s, l.run_id));
+            p.say(&format!("scaling, {n} followers: real, realtime {} s", plan.scaling_realtime_s));
+            let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall)?;
+            p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
+            let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
+            let row = ScalingRow {
+                followers: n,
+                processes: r.processes,
+                lockstep_ticks_per_s: l.ticks as f64 / l.wall_s,
+                lockstep_us_per_tick: l.wall_s / l.ticks as f64 * 1e6,
+                loop_p99_us: l.latency.as_ref().map(|h| h.percentiles().p99_us),
+                lockstep_cpu_percent: cpu_sum(&l.cpu) / l.wall_s * 100.0,
+                floor_ticks_per_s: f.ticks as f64 / f.wall_s,
+                floor_loop_p99_us: f.latency.as_ref().map(|h| h.percentiles().p99_us),
+                realtime_misses: rt.deadline_misses,
+                realtime_ticks: r.ticks,
+                realtime_period_error_p99_us: rt.period_error.percentiles().p99_us,
+                realtime_loop_p99_us: r.latency.as_ref().map(|h| h.percentiles().p99_us),
+                cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
+                rss_mb_total: r.rss_kb_total as f64 / 1024.0,
+                rss_mb_per_process: r.rss_kb_total as f64 / 1024.0 / r.processes.max(1) as f64,
+                shm_mb: r.shm_bytes as f64 / (1024.0 * 1024.0),
+                floor_rss_mb_total: f.rss_kb_total as f64 / 1024.0,
+                floor_shm_mb: f.shm_bytes as f64 / (1024.0 * 1024.0),
             };
-            println!("floor, {n} followers: {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id);
-            let cpu: f64 = f.cpu.iter().map(|c| c.1).filter(|c| c.is_finite()).sum();
-            rows.push(scaling_row("floor", n, f.ticks, f.wall_s, f.latency.as_ref(), cpu, f.rss_kb_total, f.shm_bytes));
-            if !cli.floor_only {
-                let path = TempPath(dir.join(format!("formation-floor-{}-wedge{n}.toml", std::process::id())));
-                std::fs::write(&path.0, wedge_scenario(n)).with_context(|| format!("writing {}", path.0.display()))?;
-                let scenario = path.0.display().to_string();
-                let r = real::run(&bin_dir, &scenario, duration, n, stall, true)?;
-                anyhow::ensure!(!r.stalled, "real run {} ({n} followers) stalled", r.run_id);
-                println!("real, {n} followers: {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id);
-                let cpu: f64 = r.cpu.iter().map(|c| c.1).filter(|c| c.is_finite()).sum();
-                rows.push(scaling_row(
-                    "real",
-                    n,
-                    r.ticks,
-                    r.wall_s,
-                    r.latency.as_ref(),
-                    cpu,
-                    r.rss_kb_total,
-                    r.shm_bytes,
-                ));
-            }
+            p.say(&format!(
+                "  {:.0} ticks/s lockstep, {} realtime misses, {:.1} % CPU realtime",
+                row.lockstep_ticks_per_s, row.realtime_misses, row.cpu_percent
+            ));
+            res.scaling.push(row);
         }
-        out.insert("scaling".into(), Value::Array(rows));
     }
 
-    if let Some(path) = &cli.json {
-        write_json(path, &Value::Object(out))?;
+    if plan.micro {
+        p.say("micro: cargo bench -p formation-shared --bench control --bench flightlog");
+        let m = micro::run(&bin_dir, plan.quick);
+        if let Some(why) = &m.1 {
+            p.say(&format!("micro: no figures: {why}"));
+        }
+        res.micro = Some(m);
     }
+    if let Value::Object(m) = &mut machine {
+        m.insert("load_average_end".into(), json!(load_average()));
+    }
+
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let command = format!("formation bench {}", args.join(" "));
+    let md = markdown(&res, &machine, &command);
+    println!("{md}");
+    let out = to_json(&res, machine, &command);
+    if let Some(path) = &cli.json {
+        write(path, &(serde_json::to_string_pretty(&out)? + "\n"))?;
+    }
+    if let Some(path) = &cli.markdown {
+        write(path, &md)?;
+    }
+    if !res.scaling.is_empty() {
+        let path = cli.plot.clone().unwrap_or_else(|| {
+            cli.json
+                .as_ref()
+                .or(cli.markdown.as_ref())
+                .map_or_else(|| PathBuf::from("formation-bench.png"), |f| f.with_extension("png"))
+        });
+        plot::scaling(&path, &res.scaling)?;
+        p.say(&format!("plot: {}", path.display()));
+    }
+    p.say("done");
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn scaling_row(
-    system: &str,
-    followers: usize,
-    ticks: u64,
-    wall_s: f64,
-    latency: Option<&Latency>,
-    cpu_s: f64,
-    rss_kb: u64,
-    shm_bytes: u64,
-) -> Value {
-    let rate = ticks as f64 / wall_s;
-    let p99 = latency.map(|l| l.percentiles().p99_us);
-    let cpu_percent = cpu_s / wall_s * 100.0;
-    let rss_mb = rss_kb as f64 / 1024.0;
-    let shm_mb = shm_bytes as f64 / (1024.0 * 1024.0);
-    println!(
-        "{system:<6} {followers:>9} {rate:>10.0} {:>10} {cpu_percent:>8.0} {rss_mb:>9.1} {shm_mb:>8.1}",
-        p99.map_or("-".to_string(), |p| format!("{p:.1}"))
-    );
-    json!({
-        "system": system,
-        "followers": followers,
-        "lockstep_ticks_per_s": rate,
-        "loop_p99_us": p99,
-        "realtime_misses": Value::Null,
-        "cpu_percent": cpu_percent,
-        "rss_mb_total": rss_mb,
-        "shm_mb": shm_mb,
-    })
+fn to_json(res: &Results, machine: Value, command: &str) -> Value {
+    let mut out = serde_json::Map::new();
+    out.insert("machine".into(), machine);
+    out.insert("command".into(), json!(command));
+    if let Some([l, f, u]) = &res.latency {
+        out.insert("loop".into(), if l.samples > 0 { percentiles_json(l) } else { Value::Null });
+        out.insert("floor".into(), percentiles_json(f));
+        out.insert("uds".into(), percentiles_json(u));
+        let ratio = |a: f64, b: f64| if b > 0.0 && l.samples > 0 { json!(a / b) } else { Value::Null };
+        out.insert(
+            "ratios".into(),
+            json!({
+                "loop_floor_p50": ratio(l.p50_us, f.p50_us), "loop_floor_p99": ratio(l.p99_us, f.p99_us),
+                "loop_uds_p50": ratio(l.p50_us, u.p50_us), "loop_uds_p99": ratio(l.p99_us, u.p99_us),
+            }),
+        );
+    }
+    if let Some(r) = &res.realtime {
+        out.insert(
+            "realtime".into(),
+            json!({
+                "seconds": r.seconds, "ticks": r.ticks,
+                "period_error_us": percentiles_json(&r.period_error),
+                "wakeup_late_us": percentiles_json(&r.wakeup_late),
+                "loop": r.loop_closure.as_ref().map(percentiles_json),
+                "deadline_misses": r.misses,
+                "cpu_percent": r.cpu_percent,
+            }),
+        );
+    }
+    if !res.scaling.is_empty() {
+        out.insert("scaling".into(), serde_json::to_value(&res.scaling).unwrap_or(Value::Null));
+    }
+    if let Some((m, why)) = &res.micro {
+        out.insert("micro".into(), json!(m));
+        if let Some(why) = why {
+            out.insert("micro_missing".into(), json!(why));
+        }
+    }
+    Value::Object(out)
 }
 
-fn write_json(path: &Path, v: &Value) -> anyhow::Result<()> {
-    let text = serde_json::to_string_pretty(v)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
+fn opt(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{v:.0}"))
+}
+
+fn pct_row(md: &mut String, name: &str, p: &Percentiles) {
+    let _ = writeln!(
+        md,
+        "| {name} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} |",
+        p.p50_us, p.p90_us, p.p99_us, p.p999_us, p.max_us, p.samples
+    );
+}
+
+const PCT_HEAD: &str =
+    "| µs | p50 | p90 | p99 | p99.9 | max | samples |\n| --- | --- | --- | --- | --- | --- | --- |\n";
+
+fn markdown(res: &Results, machine: &Value, command: &str) -> String {
+    let mut md = String::new();
+    let load = |k: &str| {
+        machine[k].as_array().map_or(String::new(), |v| {
+            v.iter().filter_map(Value::as_f64).map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" ")
+        })
+    };
+    let _ = writeln!(
+        md,
+        "Machine: {} CPUs, {}, kernel {}; load average {} at the start, {} at the end. Command: `{}`.\n",
+        machine["nproc"],
+        machine["model_name"].as_str().unwrap_or("?"),
+        machine["kernel"].as_str().unwrap_or("?"),
+        load("load_average_start"),
+        load("load_average_end"),
+        command.trim()
+    );
+    if let Some([l, f, u]) = &res.latency {
+        md += "Loop closure in lockstep, plant publishes tick k → every command of tick k back (HDR histograms):\n\n";
+        md += PCT_HEAD;
+        if l.samples > 0 {
+            pct_row(&mut md, "`loop` (real `formation run paper-part3`)", l);
+        }
+        pct_row(&mut md, "`floor` (raw iceoryx2 chain, no control work)", f);
+        pct_row(&mut md, "`uds` (Unix sockets + bincode)", u);
+        if l.samples > 0 && f.p50_us > 0.0 && u.p50_us > 0.0 {
+            let _ = writeln!(
+                md,
+                "\nloop/floor: p50 {:.2}, p99 {:.2} (targets ≤ 1.2, ≤ 1.5); loop/uds: p50 {:.2}, p99 {:.2} (target p99 ≤ 1).",
+                l.p50_us / f.p50_us,
+                l.p99_us / f.p99_us,
+                l.p50_us / u.p50_us,
+                l.p99_us / u.p99_us
+            );
+        }
+        md += "\n";
+    }
+    if let Some(r) = &res.realtime {
+        let _ = writeln!(
+            md,
+            "Realtime paper-part3, {} s, {} ticks at 100 Hz: {} deadline misses, CPU {:.1} % of one core.\n",
+            r.seconds, r.ticks, r.misses, r.cpu_percent
+        );
+        md += PCT_HEAD;
+        pct_row(&mut md, "tick period error abs(period − T)", &r.period_error);
+        pct_row(&mut md, "wake-up lateness after the deadline", &r.wakeup_late);
+        if let Some(lp) = &r.loop_closure {
+            pct_row(&mut md, "loop closure (realtime)", lp);
+        }
+        md += "\n";
+    }
+    if !res.scaling.is_empty() {
+        md += "Scaling (paper-part1 with N followers on a wedge; lockstep run, then a realtime run at 100 Hz):\n\n";
+        md += "| N | processes | lockstep ticks/s | µs/tick | loop p99 µs | floor ticks/s | realtime misses | period error p99 µs | CPU % (realtime) | RSS MB total | RSS MB/process | shm MB |\n";
+        md += "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+        for r in &res.scaling {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.0} | {:.0} | {} | {:.0} | {} of {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                r.followers,
+                r.processes,
+                r.lockstep_ticks_per_s,
+                r.lockstep_us_per_tick,
+                opt(r.loop_p99_us),
+                r.floor_ticks_per_s,
+                r.realtime_misses,
+                r.realtime_ticks * (r.followers as u64 + 1),
+                r.realtime_period_error_p99_us,
+                r.cpu_percent,
+                r.rss_mb_total,
+                r.rss_mb_per_process,
+                r.shm_mb
+            );
+        }
+        md += "\n";
+    }
+    if let Some((m, why)) = &res.micro {
+        md += "Micro-benchmarks (criterion, mean):\n\n| benchmark | ns per call |\n| --- | --- |\n";
+        for (name, ns) in m {
+            let _ = writeln!(md, "| {name} | {ns:.0} |");
+        }
+        if let Some(why) = why {
+            let _ = writeln!(md, "\n(no figures: {why})");
+        }
+        md += "\n";
+    }
+    md
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }

@@ -1,5 +1,5 @@
-//! One real run: `formation run paper-part3 --mode lockstep --quiet --set duration=D`, with the
-//! release binaries next to this executable, its processes' CPU time sampled from `/proc`.
+//! One real run: `formation run SCENARIO --mode lockstep|realtime --quiet --set duration=D`,
+//! with the binaries next to this executable, its processes' CPU time sampled from `/proc`.
 
 use crate::procs::{self, Children};
 use anyhow::Context;
@@ -39,6 +39,65 @@ pub struct RealOutcome {
     pub rss_kb_total: u64,
     /// The largest total size of the run's /dev/shm files seen in one sample (bytes).
     pub shm_bytes: u64,
+    /// Processes of the run: `formation` and its children (at most seen in one sample).
+    pub processes: usize,
+    /// Realtime runs: the plant's tick timing from the flight log.
+    pub realtime: Option<RealtimeFigures>,
+}
+
+/// The timing of a realtime run, from its flight log (every tick's `period_error_ns`: how
+/// late the plant woke after its absolute deadline) and summary (deadline misses).
+#[derive(Debug, Clone)]
+pub struct RealtimeFigures {
+    /// |actual tick period − T| of consecutive ticks (ns in the histogram).
+    pub period_error: shared::latency::Latency,
+    /// How late the plant woke after each deadline (ns in the histogram).
+    pub wakeup_late: shared::latency::Latency,
+    /// Commands not there at their tick, summed over the robots (`summary.json`).
+    pub deadline_misses: u64,
+}
+
+/// How `formation run` is to tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// As fast as the chain goes.
+    Lockstep,
+    /// At 1/T on absolute deadlines.
+    Realtime,
+}
+
+impl Mode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// The period error and wake-up lateness of every tick of the flight log at `path`.
+fn realtime_figures(path: &Path, deadline_misses: u64) -> anyhow::Result<RealtimeFigures> {
+    use shared::flightlog::LogRecord;
+    let log = shared::flightlog::read_log(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut f = RealtimeFigures {
+        period_error: shared::latency::Latency::new(),
+        wakeup_late: shared::latency::Latency::new(),
+        deadline_misses,
+    };
+    let mut prev: Option<(u64, i64)> = None;
+    for r in &log.records {
+        if let LogRecord::Tick(t) = r {
+            if let Some(e) = t.period_error_ns {
+                f.wakeup_late.record_ns(e);
+                if let Some((_, pe)) = prev.filter(|(pk, _)| t.tick == pk + 1) {
+                    f.period_error.record_ns((e - pe).abs());
+                }
+                prev = Some((t.tick, e));
+            }
+        }
+    }
+    anyhow::ensure!(!f.wakeup_late.is_empty(), "{}: no tick has a period error (not a realtime run?)", path.display());
+    Ok(f)
 }
 
 /// A directory removed when dropped.
@@ -62,6 +121,8 @@ struct Samples {
     rss_kb_max: u64,
     /// Largest /dev/shm use of the run in one sample (bytes).
     shm_max: u64,
+    /// Most processes (formation and its children) seen in one sample.
+    procs_max: usize,
 }
 
 /// Whether `label` names a process of the run.
@@ -110,6 +171,7 @@ fn sample(pid: u32, out: &Path, stall: Duration, stop: &mpsc::Receiver<()>) -> S
             }
             let rss: u64 = std::iter::once(pid).chain(kids.iter().copied()).filter_map(procs::rss_kb).sum();
             s.rss_kb_max = s.rss_kb_max.max(rss);
+            s.procs_max = s.procs_max.max(kids.len() + 1);
             if run_id.is_none() {
                 run_id = std::fs::read_to_string(out.join("run-id")).ok().map(|t| t.trim().to_string());
             }
@@ -140,8 +202,8 @@ fn sample(pid: u32, out: &Path, stall: Duration, stop: &mpsc::Receiver<()>) -> S
 
 /// The directory of this executable, where the release binaries are.
 pub fn bin_dir() -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating formation-floor")?;
-    exe.parent().map(Path::to_path_buf).context("formation-floor has no directory")
+    let exe = std::env::current_exe().context("locating formation-bench")?;
+    exe.parent().map(Path::to_path_buf).context("formation-bench has no directory")
 }
 
 /// The binaries `formation run` starts, next to `formation`.
@@ -158,7 +220,7 @@ struct LatencyBinDir {
 impl LatencyBinDir {
     fn new(bin_dir: &Path, n: usize) -> anyhow::Result<Self> {
         use std::os::unix::fs::PermissionsExt;
-        let dir = TempDir(bin_dir.join(format!(".formation-floor-{}-bin{n}", std::process::id())));
+        let dir = TempDir(bin_dir.join(format!(".formation-bench-{}-bin{n}", std::process::id())));
         let _ = std::fs::remove_dir_all(&dir.0);
         std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
         for b in PROCESS_BINARIES {
@@ -181,11 +243,13 @@ impl LatencyBinDir {
 }
 
 /// Runs the real system once for `duration` simulated seconds on `scenario` (a name or a
-/// file); a run that makes no progress for `stall` is terminated and reported as stalled. With
-/// `latency`, the plant measures the loop-closure latency (see [`LatencyBinDir`]).
+/// file) in `mode`; a run that makes no progress for `stall` is terminated and reported as
+/// stalled. With `latency`, the plant measures the loop-closure latency (see
+/// [`LatencyBinDir`]). Lockstep runs must not miss a command; realtime runs report their misses.
 pub fn run(
     bin_dir: &Path,
     scenario: &str,
+    mode: Mode,
     duration: f64,
     n: usize,
     stall: Duration,
@@ -201,9 +265,9 @@ pub fn run(
     }
     let wrapped = if latency { Some(LatencyBinDir::new(bin_dir, n)?) } else { None };
     let formation = wrapped.as_ref().map_or_else(|| bin_dir.join("formation"), |w| w.dir.0.join("formation"));
-    let dir = TempDir(std::env::temp_dir().join(format!("formation-floor-{}-real{n}", std::process::id())));
+    let dir = TempDir(std::env::temp_dir().join(format!("formation-bench-{}-real{n}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir.0);
-    let args: Vec<String> = ["run", scenario, "--mode", "lockstep", "--quiet", "--no-plots", "--set"]
+    let args: Vec<String> = ["run", scenario, "--mode", mode.as_str(), "--quiet", "--no-plots", "--set"]
         .iter()
         .map(|s| s.to_string())
         .chain([format!("duration={duration}"), "--out".to_string(), dir.0.display().to_string()])
@@ -233,6 +297,7 @@ pub fn run(
             serde_json::from_str::<serde_json::Value>(&text)
                 .with_context(|| format!("parsing {}", summary_path.display()))
         });
+    let mut missed_total = 0;
     let (run_id, ticks, wall_s) = match (&summary, samples.stalled) {
         (Ok(v), stalled) => {
             let t = &v["timing"];
@@ -243,7 +308,11 @@ pub fn run(
                 anyhow::ensure!(lost == 0, "the real run lost {lost} records");
                 let missed: u64 =
                     t["deadline_misses"].as_object().map_or(0, |m| m.values().filter_map(|x| x.as_u64()).sum());
-                anyhow::ensure!(missed == 0, "the real run missed {missed} commands in lockstep");
+                anyhow::ensure!(
+                    mode == Mode::Realtime || missed == 0,
+                    "the real run missed {missed} commands in lockstep"
+                );
+                missed_total = missed;
             }
             (v["run_id"].as_str().unwrap_or("?").to_string(), ticks, wall_s)
         }
@@ -253,12 +322,16 @@ pub fn run(
     };
     if samples.stalled {
         // Keep what it wrote (flight log, partial summary) for a look.
-        let kept = std::env::temp_dir().join(format!("formation-floor-stalled-{run_id}"));
+        let kept = std::env::temp_dir().join(format!("formation-bench-stalled-{run_id}"));
         if std::fs::rename(&dir.0, &kept).is_ok() {
-            eprintln!("formation-floor: the stalled real run's directory is kept in {}", kept.display());
+            eprintln!("formation-bench: the stalled real run's directory is kept in {}", kept.display());
         }
     }
 
+    let realtime = match mode {
+        Mode::Realtime if !samples.stalled => Some(realtime_figures(&dir.0.join("flight.log"), missed_total)?),
+        _ => None,
+    };
     let latency = match &wrapped {
         Some(w) if !samples.stalled => Some(shared::latency::Latency::read(&w.histogram)?),
         _ => None,
@@ -267,7 +340,7 @@ pub fn run(
     let shm_bytes = samples.shm_max;
     let mut cpu: Vec<(String, f64)> = samples.kids.into_values().collect();
     if let Some((name, _)) = cpu.iter().find(|(l, _)| !is_role(l)) {
-        eprintln!("formation-floor: a child of formation was not recognised ({name})");
+        eprintln!("formation-bench: a child of formation was not recognised ({name})");
     }
     cpu.push(("recorder".to_string(), samples.formation_with_children));
     Ok(RealOutcome {
@@ -282,6 +355,8 @@ pub fn run(
         latency,
         rss_kb_total,
         shm_bytes,
+        processes: samples.procs_max,
+        realtime,
     })
 }
 

@@ -228,7 +228,7 @@ pub struct UdsOutcome {
 
 /// Runs the baseline once: spawns the roles (this executable), records in this process.
 pub fn run(exe: &Path, followers: usize, ticks: u64, n: usize, stall: Duration) -> anyhow::Result<UdsOutcome> {
-    let dir = TempDir(std::env::temp_dir().join(format!("formation-floor-uds-{}-{n}", std::process::id())));
+    let dir = TempDir(std::env::temp_dir().join(format!("formation-bench-uds-{}-{n}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir.0);
     std::fs::create_dir_all(&dir.0).with_context(|| format!("creating {}", dir.0.display()))?;
     let latency_path = dir.0.join("latency.json");
@@ -237,7 +237,7 @@ pub fn run(exe: &Path, followers: usize, ticks: u64, n: usize, stall: Duration) 
     let common = |role: UdsRole, index: usize| -> Vec<String> {
         let mut v: Vec<String> =
             ["--uds-role", role.as_str(), "--index", &index.to_string()].iter().map(|s| s.to_string()).collect();
-        v.extend(["--followers".into(), followers.to_string(), "--ticks".into(), ticks.to_string()]);
+        v.extend(["--followers".into(), followers.to_string(), "--role-ticks".into(), ticks.to_string()]);
         v.extend(["--uds-dir".into(), dir.0.display().to_string()]);
         v
     };

@@ -1,5 +1,6 @@
-//! `formation-floor` end to end: a short floor run (and a short real run when `formation` was
-//! built next to it) completes, prints its table, and leaves no process and no namespace.
+//! `formation-bench --throughput` end to end: a short floor run (and a short real run when
+//! `formation` was built next to it) completes, prints its table, and leaves no process and no
+//! namespace. The other sections are tested through `formation bench` in `tests/bench.rs`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Test code: a panic is the failure report.
 
@@ -7,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn floor_bin() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_formation-floor"))
+    PathBuf::from(env!("CARGO_BIN_EXE_formation-bench"))
 }
 
 /// Run ids printed as `(run <id>` in the output.
@@ -32,7 +33,7 @@ fn assert_clean(out: &str, expect: usize) {
 #[test]
 fn floor_only_runs_and_cleans_up() {
     let o = Command::new(floor_bin())
-        .args(["--ticks", "300", "--followers", "3", "--repeat", "2", "--floor-only"])
+        .args(["--throughput", "--ticks", "300", "--followers", "3", "--repeat", "2", "--floor-only"])
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
@@ -51,7 +52,7 @@ fn floor_and_real() {
         "{} is missing: run `cargo build --workspace` before `cargo test --workspace`",
         formation.display()
     );
-    let o = Command::new(floor_bin()).args(["--ticks", "100", "--repeat", "1"]).output().unwrap();
+    let o = Command::new(floor_bin()).args(["--throughput", "--ticks", "100", "--repeat", "1"]).output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("real 1: 101 ticks"), "{out}");
@@ -61,7 +62,7 @@ fn floor_and_real() {
 
 #[test]
 fn bad_arguments_fail() {
-    let o = Command::new(floor_bin()).args(["--ticks", "0"]).output().unwrap();
+    let o = Command::new(floor_bin()).args(["--throughput", "--ticks", "0"]).output().unwrap();
     assert!(!o.status.success());
     let o = Command::new(floor_bin()).args(["--role", "follower", "--run-id", "x", "--index", "3"]).output().unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
@@ -73,7 +74,7 @@ fn a_stuck_run_is_reported_and_reaped() {
     use nix::unistd::Pid;
     use std::time::{Duration, Instant};
     let child = Command::new(floor_bin())
-        .args(["--ticks", "100000000", "--repeat", "1", "--floor-only", "--stall", "1"])
+        .args(["--throughput", "--ticks", "100000000", "--repeat", "1", "--floor-only", "--stall", "1"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -101,55 +102,6 @@ fn a_stuck_run_is_reported_and_reaped() {
     assert!(out.contains("STALLED: 1 of 1 floor runs"), "{out}");
     assert!(!std::path::Path::new(&format!("/proc/{sensor}")).exists(), "the frozen sensor was not reaped");
     assert_clean(&out, 1);
-}
-
-#[test]
-fn quick_latency_and_scaling_write_json_and_clean_up() {
-    let json = std::env::temp_dir().join(format!("formation-floor-test-{}.json", std::process::id()));
-    let o =
-        Command::new(floor_bin()).args(["--latency", "--scaling", "--quick", "--json"]).arg(&json).output().unwrap();
-    let out = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let _ = std::fs::remove_file(&json);
-    for k in ["loop", "floor", "uds", "machine", "scaling"] {
-        assert!(v.get(k).is_some(), "no {k} in {v}");
-    }
-    for k in ["p50_us", "p90_us", "p99_us", "p999_us", "max_us", "samples"] {
-        assert!(v["loop"][k].is_number(), "loop.{k} in {v}");
-        assert!(v["floor"][k].is_number(), "floor.{k} in {v}");
-        assert!(v["uds"][k].is_number(), "uds.{k} in {v}");
-    }
-    assert!(v["floor"]["samples"].as_u64().unwrap() >= 300, "{v}");
-    for k in ["nproc", "model_name", "kernel"] {
-        assert!(v["machine"].get(k).is_some(), "machine.{k} in {v}");
-    }
-    let rows = v["scaling"].as_array().unwrap();
-    assert_eq!(rows.len(), 4, "{v}"); // floor and real, 1 and 2 followers
-    for r in rows {
-        for k in [
-            "followers",
-            "lockstep_ticks_per_s",
-            "loop_p99_us",
-            "realtime_misses",
-            "cpu_percent",
-            "rss_mb_total",
-            "shm_mb",
-        ] {
-            assert!(r.get(k).is_some(), "scaling.{k} in {r}");
-        }
-        assert!(r["lockstep_ticks_per_s"].as_f64().unwrap() > 0.0, "{r}");
-        assert!(r["shm_mb"].as_f64().unwrap() > 0.0, "{r}");
-    }
-    assert!(out.contains("loop/floor"), "{out}");
-    assert!(out.contains("loop/uds"), "{out}");
-    // 1 floor + 1 real (latency), 2 floor + 2 real (scaling).
-    assert_clean(&out, 6);
-    // The wrapped binary directories are gone.
-    let dir = floor_bin().parent().unwrap().to_path_buf();
-    for e in std::fs::read_dir(&dir).unwrap().flatten() {
-        assert!(!e.file_name().to_string_lossy().starts_with(".formation-floor-"), "{:?} left behind", e.path());
-    }
 }
 
 #[test]

@@ -171,6 +171,17 @@ enum Command {
         #[arg(long, value_enum, default_value_t = plot::Format::Png)]
         format: plot::Format,
     },
+    /// Benchmarks: loop-closure latency against the raw iceoryx2 floor and a Unix-socket
+    /// baseline, realtime timing, scaling with the followers, criterion micro-benchmarks.
+    ///
+    /// Runs `formation-bench` (next to this executable) with ARGS; `formation bench --help`
+    /// shows its options. Build it in release: `cargo build --release --workspace`.
+    #[command(disable_help_flag = true)]
+    Bench {
+        /// Passed to `formation-bench`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
+        args: Vec<String>,
+    },
     /// List the embedded scenarios, or print one as TOML.
     Scenarios {
         #[command(subcommand)]
@@ -346,6 +357,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Bench { args } => bench(&args),
         Command::Scenarios { action: None } => {
             let width = EMBEDDED.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
             for (name, _) in EMBEDDED {
@@ -410,4 +422,15 @@ fn draw_figures(dir: &std::path::Path, quiet: bool) {
         Ok(_) => {}
         Err(e) => eprintln!("formation: warning: not all figures drawn: {e:#}"),
     }
+}
+
+/// `formation bench ARGS`: replaces this process with `formation-bench ARGS` from the directory
+/// of this executable.
+fn bench(args: &[String]) -> anyhow::Result<()> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe().context("locating formation")?;
+    let path = exe.with_file_name("formation-bench");
+    anyhow::ensure!(path.exists(), "{} is missing: build it with `cargo build --release --workspace`", path.display());
+    let e = std::process::Command::new(&path).args(args).exec();
+    Err(anyhow::anyhow!("running {}: {e}", path.display()))
 }
