@@ -387,6 +387,8 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             p.say(&format!("micro: no figures: {why}"));
         }
         res.micro = Some(m);
+    } else {
+        res.micro = Some((BTreeMap::new(), Some("not run (--no-micro, or section flags without --micro)".to_string())));
     }
     if let Value::Object(m) = &mut machine {
         m.insert("load_average_end".into(), json!(load_average()));
