@@ -4,6 +4,7 @@
 
 use serde_json::Value;
 use std::collections::BTreeMap;
+use std::os::fd::AsFd;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::SystemTime;
@@ -45,12 +46,15 @@ fn try_run(bin_dir: &Path, quick: bool) -> anyhow::Result<BTreeMap<String, f64>>
         cmd.env("CARGO_TARGET_DIR", t);
     }
     eprintln!("  in {}: {cmd:?}", ws.display());
-    let out = cmd.stdin(std::process::Stdio::null()).output().map_err(|e| anyhow::anyhow!("running {cargo:?}: {e}"))?;
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        let tail: Vec<&str> = err.lines().rev().take(10).collect();
-        anyhow::bail!("cargo bench failed ({}): {}", out.status, tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
-    }
+    // cargo's progress and criterion's report go to stderr as progress; the figures are read
+    // back from criterion's files below.
+    let stderr = std::io::stderr().as_fd().try_clone_to_owned().map_err(|e| anyhow::anyhow!("stderr: {e}"))?;
+    let status = cmd
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::from(stderr))
+        .status()
+        .map_err(|e| anyhow::anyhow!("running {cargo:?}: {e}"))?;
+    anyhow::ensure!(status.success(), "cargo bench failed ({status}; its output is above)");
     let root = target.unwrap_or_else(|| ws.join("target")).join("criterion");
     let mut found = BTreeMap::new();
     collect(&root, started, &mut found)?;

@@ -70,8 +70,8 @@ pub fn scaling(path: &Path, rows: &[ScalingRow]) -> anyhow::Result<()> {
     let root = BitMapBackend::new(path, (1400, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let (a, b) = root.split_horizontally(700);
-    panel(&a, "Lockstep cost against followers N", &left)?;
-    panel(&b, "Realtime cost against followers N", &right)?;
+    panel(&a, "Lockstep cost against followers N", &left, SeriesLabelPosition::LowerRight)?;
+    panel(&b, "Realtime cost against followers N", &right, SeriesLabelPosition::MiddleRight)?;
     root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
@@ -80,6 +80,7 @@ fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     s: &[Series],
+    legend: SeriesLabelPosition,
 ) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
@@ -101,7 +102,10 @@ where
         .y_desc("value (log)")
         .label_style(font(14.0))
         .axis_desc_style(font(16.0))
-        .x_label_formatter(&|v| format!("{v:.0}"))
+        // Label the powers of two only (the follower counts of the default list).
+        .x_label_formatter(&|v| {
+            if (v.log2() - v.log2().round()).abs() < 1e-6 { format!("{v:.0}") } else { String::new() }
+        })
         .y_label_formatter(&|v| format!("{v}"))
         .draw()?;
     for series in s {
@@ -116,7 +120,7 @@ where
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(legend)
         .label_font(font(14.0))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
