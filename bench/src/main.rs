@@ -112,6 +112,10 @@ pub(crate) struct Cli {
     /// `<name>.png`, else `formation-bench.png`].
     #[arg(long, value_name = "FILE")]
     pub(crate) plot: Option<PathBuf>,
+    /// Measure nothing: draw the scaling plot (`--plot`, default beside it) of a JSON file
+    /// written by an earlier `--json`.
+    #[arg(long, value_name = "JSON")]
+    pub(crate) plot_from: Option<PathBuf>,
     /// Internal: run as one of the floor's processes.
     #[arg(long, hide = true, value_enum)]
     pub(crate) role: Option<RoleKind>,

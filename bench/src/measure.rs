@@ -177,7 +177,7 @@ impl Progress {
 }
 
 /// One follower count of the scaling section.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ScalingRow {
     /// Followers N.
     pub followers: usize,
@@ -281,8 +281,23 @@ fn floor_run(
     anyhow::bail!("floor runs with {followers} followers stalled 3 times")
 }
 
+/// `--plot-from JSON --plot PNG`: draws the scaling plot of a JSON file written earlier.
+fn replot(json: &Path, cli: &Cli) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(json).with_context(|| format!("reading {}", json.display()))?;
+    let v: Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", json.display()))?;
+    let rows: Vec<ScalingRow> =
+        serde_json::from_value(v["scaling"].clone()).with_context(|| format!("{}: no scaling rows", json.display()))?;
+    let path = cli.plot.clone().unwrap_or_else(|| json.with_extension("png"));
+    plot::scaling(&path, &rows)?;
+    eprintln!("plot: {}", path.display());
+    Ok(())
+}
+
 /// Runs the sections of the plan.
 pub fn main(cli: &Cli) -> anyhow::Result<()> {
+    if let Some(json) = &cli.plot_from {
+        return replot(json, cli);
+    }
     let plan = plan(cli)?;
     let p = Progress(Instant::now());
     let startup = Duration::from_secs_f64(cli.startup_timeout);

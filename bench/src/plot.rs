@@ -32,7 +32,8 @@ struct Series<'a> {
 pub fn scaling(path: &Path, rows: &[ScalingRow]) -> anyhow::Result<()> {
     register_font()?;
     anyhow::ensure!(!rows.is_empty(), "no scaling rows to plot");
-    let n = |r: &ScalingRow| r.followers as f64;
+    // x is log2 N on a linear axis, labelled with N at the powers of two.
+    let n = |r: &ScalingRow| (r.followers as f64).log2();
     let left = [
         Series {
             name: "µs per lockstep tick (real)",
@@ -86,7 +87,7 @@ where
     DB::ErrorType: 'static,
 {
     let xs = s.iter().flat_map(|s| s.points.iter().map(|p| p.0));
-    let x_max = xs.fold(1.0f64, f64::max).max(2.0);
+    let x_max = xs.fold(1.0f64, f64::max);
     let ys = s.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|y| y.is_finite());
     let y_max = ys.fold(1.0f64, f64::max) * 1.3;
     let font = |size: f64| FontDesc::new(FontFamily::Name(FAMILY), size, FontStyle::Normal);
@@ -95,16 +96,16 @@ where
         .margin(14)
         .x_label_area_size(44)
         .y_label_area_size(64)
-        .build_cartesian_2d((1.0f64..x_max * 1.1).log_scale(), (0.1f64..y_max).log_scale())?;
+        .build_cartesian_2d(-0.2f64..x_max + 0.2, (0.1f64..y_max).log_scale())?;
     chart
         .configure_mesh()
-        .x_desc("followers N (log)")
+        .x_desc("followers N (log 2)")
         .y_desc("value (log)")
         .label_style(font(14.0))
         .axis_desc_style(font(16.0))
-        // Label the powers of two only (the follower counts of the default list).
+        .x_labels(2 * (x_max.ceil() as usize + 1))
         .x_label_formatter(&|v| {
-            if (v.log2() - v.log2().round()).abs() < 1e-6 { format!("{v:.0}") } else { String::new() }
+            if (v - v.round()).abs() < 1e-6 && *v >= 0.0 { format!("{:.0}", v.round().exp2()) } else { String::new() }
         })
         .y_label_formatter(&|v| format!("{v}"))
         .draw()?;
