@@ -65,26 +65,26 @@ pub(crate) struct Cli {
     /// ticks and 5 s realtime each, short criterion runs. Explicit flags still win.
     #[arg(long)]
     pub(crate) quick: bool,
-    /// Ticks of each lockstep latency run [default: 20000; quick: 3000].
+    /// Ticks of each lockstep latency run (default: 20000; quick: 3000).
     #[arg(long, value_name = "T")]
     pub(crate) ticks: Option<u64>,
-    /// Runs of each chain, interleaved loop, floor, uds, … [default: 5; quick: 1].
+    /// Runs of each chain, interleaved loop, floor, uds, … (default: 5; quick: 1).
     #[arg(long, value_name = "R")]
     pub(crate) repeat: Option<usize>,
     /// Followers of the floor and uds chains in `--latency` (the real run has paper-part3's
     /// two).
     #[arg(long, default_value_t = 2, value_name = "N")]
     pub(crate) followers: usize,
-    /// Seconds of the `--realtime` run (600 for the 10-minute run) [default: 120; quick: 10].
+    /// Seconds of the `--realtime` run (600 for the 10-minute run) (default: 120; quick: 10).
     #[arg(long, value_name = "S")]
     pub(crate) realtime_seconds: Option<f64>,
-    /// Follower counts of `--scaling`, 1 to 64 [default: 1,2,4,8,16,32,64; quick: 1,4,16,64].
+    /// Follower counts of `--scaling`, 1 to 64 (default: 1,2,4,8,16,32,64; quick: 1,4,16,64).
     #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
     pub(crate) followers_list: Option<Vec<usize>>,
-    /// Lockstep ticks of each scaling run [default: 3000; quick: 500].
+    /// Lockstep ticks of each scaling run (default: 3000; quick: 500).
     #[arg(long, value_name = "T")]
     pub(crate) scaling_ticks: Option<u64>,
-    /// Seconds of each scaling realtime run [default: 10; quick: 5].
+    /// Seconds of each scaling realtime run (default: 10; quick: 5).
     #[arg(long, value_name = "S")]
     pub(crate) scaling_realtime_seconds: Option<f64>,
     /// Simulated seconds of each real run of `--throughput` (`--set duration=D`); default T ×
@@ -108,8 +108,8 @@ pub(crate) struct Cli {
     /// Write the tables as Markdown to FILE.
     #[arg(long, value_name = "FILE")]
     pub(crate) markdown: Option<PathBuf>,
-    /// Where the scaling plot goes (PNG) [default: beside `--json` or `--markdown` as
-    /// `<name>.png`, else `formation-bench.png`].
+    /// Where the scaling plot goes (PNG) (default: beside `--json` or `--markdown` as
+    /// `<name>.png`, else `formation-bench.png`).
     #[arg(long, value_name = "FILE")]
     pub(crate) plot: Option<PathBuf>,
     /// Measure nothing: draw the scaling plot (`--plot`, default beside it) of a JSON file
