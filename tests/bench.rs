@@ -66,6 +66,8 @@ fn a_tiny_run_writes_every_key() {
         "100",
         "--scaling-realtime-seconds",
         "1",
+        "--remote-seconds",
+        "2",
         "--json",
         json.to_str().unwrap(),
         "--markdown",
@@ -100,6 +102,12 @@ fn a_tiny_run_writes_every_key() {
         assert!(v["machine"].get(k).is_some(), "machine.{k} in {v}");
     }
     assert!(v["micro"].as_object().is_some_and(|m| m.is_empty()), "{v}");
+    // One follower on another host (over the bridge), beside the same run on one host.
+    let remote = &v["remote"];
+    check_percentiles(&remote["loop"], "remote.loop");
+    check_percentiles(&remote["local_loop"], "remote.local_loop");
+    assert!(num(&remote["loop"]["samples"], "remote.loop.samples") >= 150.0, "{remote}");
+    assert!(remote["bridge_dropped"].as_object().is_some_and(|d| d.values().all(|x| x == 0)), "{remote}");
     let md = std::fs::read_to_string(&md).unwrap();
     assert!(md.contains("loop/floor") && md.contains("| 2 | 6 |"), "{md}");
     let png = std::fs::read(&png).unwrap();

@@ -15,6 +15,7 @@ mod micro;
 mod plot;
 mod procs;
 mod real;
+mod remote;
 mod roles;
 mod uds;
 
@@ -35,7 +36,9 @@ use std::time::Duration;
 /// paper-part3 run: tick period error, wake-up lateness, deadline misses, loop closure),
 /// `--scaling` (for each follower count: lockstep ticks/s and loop p99, and a realtime run's
 /// deadline misses, CPU %, RSS and shared memory; a PNG plot), `--micro` (the criterion
-/// benches through `cargo bench`). `--quick` makes every section small (a few minutes in all).
+/// benches through `cargo bench`), `--remote` (loop closure with one follower on another host,
+/// over the Zenoh bridge, beside the same run all on one host). `--quick` makes every section
+/// small (a few minutes in all).
 /// `--throughput` is the older floor-vs-real ticks/s comparison alone.
 ///
 /// Progress goes to stderr, the tables to stdout; `--json`, `--markdown` and `--plot` write
@@ -55,6 +58,14 @@ pub(crate) struct Cli {
     /// The criterion micro-benchmarks (`cargo bench -p formation-shared`).
     #[arg(long)]
     pub(crate) micro: bool,
+    /// Loop closure with f2 on another host: two `formation run --host` launchers on this
+    /// machine, their bridges talking Zenoh over quic/127.0.0.1 with mutual TLS, against the
+    /// same realtime scenario all on one host, run right before it.
+    #[arg(long)]
+    pub(crate) remote: bool,
+    /// Seconds of each of the two realtime runs of `--remote` (default 60; 10 with --quick).
+    #[arg(long, value_name = "S")]
+    pub(crate) remote_seconds: Option<f64>,
     /// Leave the micro-benchmarks out of a run of every section.
     #[arg(long)]
     pub(crate) no_micro: bool,

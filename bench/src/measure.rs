@@ -28,6 +28,10 @@ pub struct Plan {
     pub latency: bool,
     /// A realtime paper-part3 run.
     pub realtime: bool,
+    /// The two-host run and its all-local twin.
+    pub remote: bool,
+    /// Seconds of each of them.
+    pub remote_s: f64,
     /// Scaling over `followers`.
     pub scaling: bool,
     /// The criterion benches.
@@ -59,7 +63,8 @@ fn seconds(flag: &str, s: f64) -> anyhow::Result<f64> {
 /// Checks the options; bad input is an error here, before any process starts.
 pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
     let q = cli.quick;
-    let any = cli.latency || cli.realtime || cli.scaling || cli.micro;
+    let any = cli.latency || cli.realtime || cli.scaling || cli.micro || cli.remote;
+    let remote_s = seconds("--remote-seconds", cli.remote_seconds.unwrap_or(if q { 10.0 } else { 60.0 }))?;
     let ticks = cli.ticks.unwrap_or(if q { 3000 } else { 20000 });
     let repeat = cli.repeat.unwrap_or(if q { 1 } else { 5 });
     let realtime_s = seconds("--realtime-seconds", cli.realtime_seconds.unwrap_or(if q { 10.0 } else { 120.0 }))?;
@@ -98,6 +103,8 @@ pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
         realtime: cli.realtime || !any,
         scaling: cli.scaling || !any,
         micro: cli.micro || (!any && !cli.no_micro),
+        remote: cli.remote || !any,
+        remote_s,
         ticks,
         repeat,
         realtime_s,
@@ -237,6 +244,8 @@ struct Results {
     realtime: Option<RealtimeResult>,
     scaling: Vec<ScalingRow>,
     micro: Option<(BTreeMap<String, f64>, Option<String>)>,
+    /// The two-host run and the all-local loop closure of the same scenario.
+    remote: Option<(crate::remote::RemoteOutcome, Option<Percentiles>, f64)>,
 }
 
 fn cpu_sum(c: &[(String, f64)]) -> f64 {
@@ -349,6 +358,15 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             seconds: plan.realtime_s,
             cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
         });
+    }
+
+    if plan.remote {
+        p.say(&format!("remote: paper-part3 realtime {} s all on one host", plan.remote_s));
+        let local = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.remote_s, 8000, stall)?;
+        p.say("remote: the same with f2 on host b (two launchers, Zenoh over quic/127.0.0.1)");
+        let r = crate::remote::run(&bin_dir, plan.remote_s, startup)?;
+        p.say(&format!("  loop p50 {:.0} µs remote, misses {}", r.remote.p50_us, r.misses));
+        res.remote = Some((r, local.latency.as_ref().map(Latency::percentiles), plan.remote_s));
     }
 
     if plan.scaling {
@@ -464,6 +482,22 @@ fn to_json(res: &Results, machine: Value, command: &str) -> Value {
             }),
         );
     }
+    if let Some((r, local, seconds)) = &res.remote {
+        let ratio = |a: f64, b: Option<f64>| b.filter(|b| *b > 0.0).map(|b| a / b);
+        out.insert(
+            "remote".into(),
+            json!({
+                "seconds": seconds,
+                "setup": "paper-part3 realtime; host a: plant, sensor, leader, f1; host b: f2; two launchers on this machine, bridges over Zenoh quic/127.0.0.1 with mutual TLS",
+                "loop": percentiles_json(&r.remote),
+                "local_loop": local.as_ref().map(percentiles_json),
+                "remote_local_p50": ratio(r.remote.p50_us, local.as_ref().map(|l| l.p50_us)),
+                "remote_local_p99": ratio(r.remote.p99_us, local.as_ref().map(|l| l.p99_us)),
+                "deadline_misses": r.misses,
+                "bridge_dropped": r.bridge["dropped"],
+            }),
+        );
+    }
     if !res.scaling.is_empty() {
         out.insert("scaling".into(), serde_json::to_value(&res.scaling).unwrap_or(Value::Null));
     }
@@ -540,6 +574,20 @@ fn markdown(res: &Results, machine: &Value, command: &str) -> String {
         if let Some(lp) = &r.loop_closure {
             pct_row(&mut md, "loop closure (realtime)", lp);
         }
+        md += "\n";
+    }
+    if let Some((r, local, seconds)) = &res.remote {
+        let _ = writeln!(
+            md,
+            "Remote: paper-part3 realtime {seconds} s, f2 on a second host (two launchers on this machine, bridges \
+             over Zenoh quic/127.0.0.1, mutual TLS), beside the same run all on one host; deadline misses {}.\n",
+            r.misses
+        );
+        md += PCT_HEAD;
+        if let Some(l) = local {
+            pct_row(&mut md, "loop closure, all on one host", l);
+        }
+        pct_row(&mut md, "loop closure, f2 on host b", &r.remote);
         md += "\n";
     }
     if !res.scaling.is_empty() {

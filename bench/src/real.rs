@@ -101,7 +101,7 @@ fn realtime_figures(path: &Path, deadline_misses: u64) -> anyhow::Result<Realtim
 }
 
 /// A directory removed when dropped.
-struct TempDir(PathBuf);
+pub(crate) struct TempDir(pub(crate) PathBuf);
 
 impl Drop for TempDir {
     fn drop(&mut self) {
@@ -207,18 +207,18 @@ pub fn bin_dir() -> anyhow::Result<PathBuf> {
 }
 
 /// The binaries `formation run` starts, next to `formation`.
-const PROCESS_BINARIES: [&str; 4] = ["formation", "leader", "follower", "obstacle-sensor"];
+const PROCESS_BINARIES: [&str; 5] = ["formation", "leader", "follower", "obstacle-sensor", "formation-bridge"];
 
 /// A copy of the binary directory in which `plant` is a script that runs the real plant with
 /// `--latency-histogram FILE` (`formation run` starts the processes next to its own
 /// executable, and `/proc/self/exe` of a hard link is the link). Removed when dropped.
-struct LatencyBinDir {
-    dir: TempDir,
-    histogram: PathBuf,
+pub(crate) struct LatencyBinDir {
+    pub(crate) dir: TempDir,
+    pub(crate) histogram: PathBuf,
 }
 
 impl LatencyBinDir {
-    fn new(bin_dir: &Path, n: usize) -> anyhow::Result<Self> {
+    pub(crate) fn new(bin_dir: &Path, n: usize) -> anyhow::Result<Self> {
         use std::os::unix::fs::PermissionsExt;
         let dir = TempDir(bin_dir.join(format!(".formation-bench-{}-bin{n}", std::process::id())));
         let _ = std::fs::remove_dir_all(&dir.0);
