@@ -76,9 +76,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let index = args.slot - 1;
     let mut ctrl = FollowerController::new(&scenario, index);
     let ws = transport::waitset()?;
-    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
-    let _gl = ws.attach_notification(&leader.listener).map_err(transport::err("attach leader"))?;
-    let _gs = match &scan {
+    let gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
+    let gl = ws.attach_notification(&leader.listener).map_err(transport::err("attach leader"))?;
+    let gs = match &scan {
         Some(s) => Some(ws.attach_notification(&s.listener).map_err(transport::err("attach scan"))?),
         None => None,
     };
@@ -91,8 +91,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
     // iceoryx2 0.10 can lose a notification under load: a slow poll bounds its cost to 50 ms.
     let poll = Timer::new()?;
     poll.every(Duration::from_millis(50))?;
-    let _gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
-    let _gw = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
+    let gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
+    let gw = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
     let mut resume = args.resume;
     let mut leader_lost = false;
     let mut waiting: Option<(u64, Instant)> = None;
@@ -103,16 +103,28 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let (mut have_m, mut have_l) = (false, false);
     let mut last: Option<u64> = None;
     let mut failure = None;
-    transport::wait_and_process(&ws, |_| {
+    transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
-            watchdog.ack();
-            poll.ack();
-            measurement.drain_events()?;
-            leader.drain_events()?;
+            // Only what fired is acknowledged (a read of a quiet timerfd or listener is a wasted
+            // system call); every input is read on every wake-up all the same.
+            if id.has_event_from(&gw) {
+                watchdog.ack();
+            }
+            if id.has_event_from(&gp) {
+                poll.ack();
+            }
+            if id.has_event_from(&gm) {
+                measurement.drain_events()?;
+            }
+            if id.has_event_from(&gl) {
+                leader.drain_events()?;
+            }
             have_m |= measurement.latest(&mut m)?;
             have_l |= leader.latest(&mut l)?;
             if let Some(s) = &scan {
-                s.drain_events()?;
+                if gs.as_ref().is_some_and(|g| id.has_event_from(g)) {
+                    s.drain_events()?;
+                }
                 have_s |= s.latest(&mut sc)?;
             }
             let scan_ok = !filter || sc.tick == m.tick;

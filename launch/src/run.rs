@@ -335,19 +335,20 @@ fn record_run(
                 return ("formation-bridge", args.iter().map(|s| s.to_string()).collect());
             }
         }
-        let (bin, mut extra) = match names.iter().position(|n| n == name) {
+        let (bin, extra) = match names.iter().position(|n| n == name) {
             Some(0) => ("leader", Vec::new()),
             Some(i) => {
                 let mut v = vec!["--slot".to_string(), i.to_string()];
                 if restart {
                     v.push("--resume".into());
                 }
+                // Only a follower takes a delay or a lie (faults::Fault).
+                v.extend(sup.extra_args(name));
                 ("follower", v)
             }
             None if name == "plant" => ("plant", Vec::new()),
             None => ("obstacle-sensor", Vec::new()),
         };
-        extra.extend(sup.extra_args(name));
         (bin, common(&extra))
     };
     // The main host (or a single-host run) waits for every process, remote ones through the

@@ -44,13 +44,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
 
     let mut ctrl = LeaderController::new(&scenario);
     let ws = transport::waitset()?;
-    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
-    let _gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
+    let gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
+    let gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
     // iceoryx2 0.10 can lose a notification under load: a slow poll of the inputs bounds the
     // cost of one to 50 ms.
     let poll = transport::Timer::new()?;
     poll.every(std::time::Duration::from_millis(50))?;
-    let _gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
+    let gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
     let mut m = Box::new(Measurement::ZERO);
     let mut s = Box::new(Scan::ZERO);
     let mut have_m = false;
@@ -62,11 +62,19 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut lost = vec![false; scenario.followers.len() + 1];
     let mut last: Option<u64> = None;
     let mut failure = None;
-    transport::wait_and_process(&ws, |_| {
+    transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
-            poll.ack();
-            measurement.drain_events()?;
-            scan.drain_events()?;
+            // Only what fired is acknowledged (a read of a quiet timerfd or listener is a wasted
+            // system call); every input is read on every wake-up all the same.
+            if id.has_event_from(&gp) {
+                poll.ack();
+            }
+            if id.has_event_from(&gm) {
+                measurement.drain_events()?;
+            }
+            if id.has_event_from(&gs) {
+                scan.drain_events()?;
+            }
             have_m |= measurement.latest(&mut m)?;
             have_s |= scan.latest(&mut s)?;
             if !(have_m && have_s && m.tick == s.tick && last.is_none_or(|l| m.tick > l)) {

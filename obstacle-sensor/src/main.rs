@@ -36,21 +36,26 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
     announce_ready(&node, Role::Sensor)?;
     let ws = transport::waitset()?;
-    let _g = ws.attach_notification(&truth.listener).map_err(transport::err("attach truth"))?;
+    let g = ws.attach_notification(&truth.listener).map_err(transport::err("attach truth"))?;
     // iceoryx2 0.10 can lose a notification under load: a slow poll of the inputs bounds the
     // cost of one to 50 ms.
     let poll = transport::Timer::new()?;
     poll.every(std::time::Duration::from_millis(50))?;
-    let _gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
+    let gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
     let mut t = Box::new(Truth::ZERO);
     let mut msg = Box::new(Scan::ZERO);
     let mut readings = Vec::new();
     let mut last: Option<u64> = None;
     let mut failure = None;
-    transport::wait_and_process(&ws, |_| {
+    transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
-            poll.ack();
-            truth.drain_events()?;
+            // Only what fired is acknowledged; the input is read on every wake-up all the same.
+            if id.has_event_from(&gp) {
+                poll.ack();
+            }
+            if id.has_event_from(&g) {
+                truth.drain_events()?;
+            }
             if truth.latest(&mut t)? && last != Some(t.tick) {
                 last = Some(t.tick);
                 msg.tick = t.tick;
