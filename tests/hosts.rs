@@ -203,8 +203,22 @@ fn a_formation_over_two_hosts_survives_losing_the_remote_bridge() {
     if timing["wakeup_latency_us"]["p99"].as_f64().unwrap_or(0.0) < 2000.0 {
         assert_eq!(timing["lost_ticks"]["f1"].as_u64(), Some(0), "{timing}");
     }
+    // Back in its slot after the outage: a whole second (100 ticks) within 5 cm of it. (Not
+    // just the final tick: a loaded machine makes a remote robot miss the odd deadline, and
+    // each miss brakes it for a few ticks.)
+    let csv = std::fs::read_to_string(out_a.join("trajectory.csv")).unwrap();
+    let deviation: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1) == Some("f2"))
+        .map(|l| {
+            let f: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+            (f[0], (f[2] - f[8]).hypot(f[3] - f[9]))
+        })
+        .collect();
+    let back = deviation.windows(100).any(|w| w[0].0 > 7.0 && w.iter().all(|(_, d)| *d < 0.05));
     let f2 = &summary["robots"]["f2"];
-    assert!(f2["final_deviation"].as_f64().unwrap() < 0.05, "f2 did not get back to its slot: {f2}");
+    assert!(back, "f2 did not get back to its slot after the outage: {f2}");
     let bridge_log = std::fs::read_to_string(out_a.join("logs").join("bridge-a.log")).unwrap();
     assert!(bridge_log.contains("bridge of host b vanished"), "{bridge_log}");
     let host_b = json(&out_b.join("host-summary.json"));
