@@ -391,8 +391,27 @@ fn record_run(
                     failure = Some(format!("{name} exited during start-up ({st})"));
                 } else if Instant::now() > deadline {
                     let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
+                    // Remote ones: say where they should be and what to check.
+                    let remote: Vec<String> = match (place, &scenario.hosts) {
+                        (Some(_), Some(hosts)) => missing
+                            .iter()
+                            .filter(|m| !here(m))
+                            .filter_map(|m| hosts.host_of(m).map(|h| format!("{m} on host {h}")))
+                            .collect(),
+                        _ => Vec::new(),
+                    };
+                    let hint = if remote.is_empty() {
+                        String::new()
+                    } else {
+                        format!(
+                            " ({}: is `formation run ... --host HOST --run-id {}` running there, can its bridge \
+                             reach this one, and is its certificate signed by the run's CA?)",
+                            remote.join(", "),
+                            place.map_or("", |p| p.run_id.as_str())
+                        )
+                    };
                     failure = Some(format!(
-                        "{} did not come up within {:.1} s",
+                        "{} did not come up within {:.1} s{hint}",
                         missing.join(", "),
                         startup_timeout.as_secs_f64()
                     ));
