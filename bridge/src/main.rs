@@ -204,17 +204,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             Topic::LeaderEvents => Inbound::Events(Outlet::open(&node, t)?, Box::new(LeaderEvents::ZERO)),
             Topic::Command(name) => {
                 let index = robots.iter().position(|r| r == name).context("command of an unknown robot")?;
-                let zero = CommandWire {
-                    tick: 0,
-                    robot: 0,
-                    gain_fallback: 0,
-                    u: [0.0; 2],
-                    estimate: [0.0; 3],
-                    desired: [0.0; 2],
-                    l: 0.0,
-                    phi: 0.0,
-                };
-                Inbound::Command(CommandOutlet::open(&node, index, name)?, index, zero)
+                Inbound::Command(CommandOutlet::open(&node, index, name)?, index, CommandWire::zero(index as u32))
             }
             other => anyhow::bail!("{} cannot cross hosts", other.name()),
         };
@@ -259,35 +249,23 @@ fn run(args: &Args) -> anyhow::Result<()> {
             .wait()
             .map_err(zerr("subscriber"))?
     };
-    let token = |key: &str| remote::token_parts(key).map(|(n, i)| (n.to_string(), i.to_string()));
-    let _ready_sub = {
+    // Liveliness of remote processes (ready) and bridges (alive), each token per instance.
+    let liveliness = |kind: &str, arrival: fn(String, String, bool) -> Arrival| {
         let push = push.clone();
         session
             .liveliness()
-            .declare_subscriber(format!("formation/{run_id}/ready/*/*"))
+            .declare_subscriber(format!("formation/{run_id}/{kind}/*/*"))
             .history(true)
             .callback(move |s| {
-                if let Some((name, instance)) = token(s.key_expr().as_str()) {
-                    push(Arrival::Ready(name, instance, s.kind() == SampleKind::Put));
+                if let Some((name, instance)) = remote::token_parts(s.key_expr().as_str()) {
+                    push(arrival(name.to_string(), instance.to_string(), s.kind() == SampleKind::Put));
                 }
             })
             .wait()
-            .map_err(zerr("liveliness subscriber"))?
+            .map_err(zerr("liveliness subscriber"))
     };
-    let _alive_sub = {
-        let push = push.clone();
-        session
-            .liveliness()
-            .declare_subscriber(format!("formation/{run_id}/alive/*/*"))
-            .history(true)
-            .callback(move |s| {
-                if let Some((host, instance)) = token(s.key_expr().as_str()) {
-                    push(Arrival::Alive(host, instance, s.kind() == SampleKind::Put));
-                }
-            })
-            .wait()
-            .map_err(zerr("liveliness subscriber"))?
-    };
+    let _ready_sub = liveliness("ready", Arrival::Ready)?;
+    let _alive_sub = liveliness("alive", Arrival::Alive)?;
     let instance = session.zid().to_string();
     let _alive = session
         .liveliness()

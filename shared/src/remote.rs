@@ -455,16 +455,7 @@ mod tests {
             phi: 4.0,
         };
         encode("r1", &c, &mut buf).unwrap();
-        let mut cb = CommandWire {
-            tick: 0,
-            robot: 0,
-            gain_fallback: 0,
-            u: [0.0; 2],
-            estimate: [0.0; 3],
-            desired: [0.0; 2],
-            l: 0.0,
-            phi: 0.0,
-        };
+        let mut cb = CommandWire::zero(0);
         decode("r1", &Topic::Command("f2".into()), &buf, &mut cb).unwrap();
         assert_eq!(cb, c);
 
