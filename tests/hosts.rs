@@ -61,6 +61,11 @@ impl TwoHosts {
         v[0]["stats64"]["rx"]["packets"].as_u64().unwrap_or(0)
     }
 
+    /// [`TwoHosts::create`], or `None` after saying on stderr that `test` is skipped.
+    fn create_or_skip(tag: u8, test: &str) -> Option<Self> {
+        Self::create(tag).map_err(|e| eprintln!("SKIPPED {test}: cannot make network namespaces here ({e})")).ok()
+    }
+
     /// `formation run ARGS` inside namespace `ns`.
     fn launch(&self, ns: &str, args: &[&str], out: &Path) -> Launch {
         let formation = crate::util::bin("formation");
@@ -156,13 +161,7 @@ fn assert_clean(id: &str) {
 #[test]
 fn a_formation_over_two_hosts_survives_losing_the_remote_bridge() {
     let _x = exclusive();
-    let hosts = match TwoHosts::create(1) {
-        Ok(h) => h,
-        Err(e) => {
-            eprintln!("SKIPPED a_formation_over_two_hosts: cannot make network namespaces here ({e})");
-            return;
-        }
-    };
+    let Some(hosts) = TwoHosts::create_or_skip(1, "a_formation_over_two_hosts") else { return };
     let dir = Scratch::new("two-hosts");
     certificates(dir.path(), &hosts.addr_a, &hosts.addr_b);
     // f2's bridge is SIGKILLed 5 s into host b's run; host b's launcher restarts it.
@@ -239,13 +238,7 @@ fn a_formation_over_two_hosts_survives_losing_the_remote_bridge() {
 #[test]
 fn a_bridge_without_a_certificate_of_the_run_cannot_join() {
     let _x = exclusive();
-    let hosts = match TwoHosts::create(2) {
-        Ok(h) => h,
-        Err(e) => {
-            eprintln!("SKIPPED a_bridge_without_a_certificate: cannot make network namespaces here ({e})");
-            return;
-        }
-    };
+    let Some(hosts) = TwoHosts::create_or_skip(2, "a_bridge_without_a_certificate") else { return };
     let dir = Scratch::new("rogue-host");
     certificates(dir.path(), &hosts.addr_a, &hosts.addr_b);
     // Host b holds a certificate from another CA; host a the run's.

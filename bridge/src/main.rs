@@ -501,31 +501,28 @@ enum Delivery {
 
 /// Checks a sample from Zenoh and publishes it on this host's iceoryx2.
 fn deliver(i: &mut Inbound, run_id: &str, topic: &Topic, bytes: &[u8]) -> Result<(), Delivery> {
-    let failed = |e: transport::TransportError| Delivery::Failed(e.into());
+    fn relay<T: Remote + std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+        o: &Outlet<T>,
+        m: &mut T,
+        run_id: &str,
+        topic: &Topic,
+        bytes: &[u8],
+    ) -> Result<(), Delivery> {
+        remote::decode(run_id, topic, bytes, m).map_err(Delivery::Dropped)?;
+        o.send(m).map_err(|e| Delivery::Failed(e.into()))
+    }
     match i {
-        Inbound::Measurement(o, m) => {
-            remote::decode(run_id, topic, bytes, &mut **m).map_err(Delivery::Dropped)?;
-            o.send(m).map_err(failed)
-        }
-        Inbound::Scan(o, m) => {
-            remote::decode(run_id, topic, bytes, &mut **m).map_err(Delivery::Dropped)?;
-            o.send(m).map_err(failed)
-        }
-        Inbound::Leader(o, m) => {
-            remote::decode(run_id, topic, bytes, &mut **m).map_err(Delivery::Dropped)?;
-            o.send(m).map_err(failed)
-        }
-        Inbound::Events(o, m) => {
-            remote::decode(run_id, topic, bytes, &mut **m).map_err(Delivery::Dropped)?;
-            o.send(m).map_err(failed)
-        }
+        Inbound::Measurement(o, m) => relay(o, m, run_id, topic, bytes),
+        Inbound::Scan(o, m) => relay(o, m, run_id, topic, bytes),
+        Inbound::Leader(o, m) => relay(o, m, run_id, topic, bytes),
+        Inbound::Events(o, m) => relay(o, m, run_id, topic, bytes),
         Inbound::Command(o, index, c) => {
             remote::decode(run_id, topic, bytes, c).map_err(Delivery::Dropped)?;
             // Only the robot this key belongs to may drive it.
             if c.robot as usize != *index {
                 return Err(Delivery::Dropped(DropReason::Content));
             }
-            o.send(c).map_err(failed)
+            o.send(c).map_err(|e| Delivery::Failed(e.into()))
         }
     }
 }
