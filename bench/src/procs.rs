@@ -38,8 +38,20 @@ pub struct Children {
 impl Children {
     /// Spawns `path` with `args` as `name`; stdin and stdout null, stderr inherited.
     pub fn spawn(&mut self, name: &str, path: &Path, args: &[String]) -> anyhow::Result<()> {
+        self.spawn_with_env(name, path, args, &[])
+    }
+
+    /// [`Children::spawn`] with extra environment variables.
+    pub fn spawn_with_env(
+        &mut self,
+        name: &str,
+        path: &Path,
+        args: &[String],
+        env: &[(&str, &str)],
+    ) -> anyhow::Result<()> {
         let child = Command::new(path)
             .args(args)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())

@@ -97,8 +97,10 @@ pub fn run(bin_dir: &Path, seconds: f64, startup: Duration) -> anyhow::Result<Re
             .collect()
     };
     let mut children = Children::default();
-    children.spawn("host b", &formation, &args("b"))?;
-    children.spawn("host a", &formation, &args("a"))?;
+    // The bridges and processes log every peer that comes and goes at INFO: warnings only here.
+    let quiet = [("RUST_LOG", "warn")];
+    children.spawn_with_env("host b", &formation, &args("b"), &quiet)?;
+    children.spawn_with_env("host a", &formation, &args("a"), &quiet)?;
     let (done, statuses) = children.wait_all_for(Duration::from_secs_f64(seconds + 60.0));
     anyhow::ensure!(done, "the two-host run did not end within {:.0} s", seconds + 60.0);
     crate::procs::check_statuses(&statuses).context("the two-host run")?;
