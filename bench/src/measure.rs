@@ -148,21 +148,7 @@ fn percentiles_json(p: &Percentiles) -> Value {
 
 /// A scenario file of paper-part1 with `n` followers on a wedge behind the leader.
 pub fn wedge_scenario(n: usize) -> String {
-    let base = shared::scenario::embedded("paper-part1").unwrap_or_default();
-    let mut t = base.split("[[followers]]").next().unwrap_or_default().to_string();
-    for i in 0..n {
-        let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-        let row = (i / 2 + 1) as f64;
-        let (x, y) = (-1.2 * row, side * row);
-        let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-        t += &format!(
-            "\n[[followers]]\nl = {}\nphi = {phi}\ninitial = [{}, {}, 1.5707963267948966]\n",
-            x.hypot(y),
-            2.0 - y,
-            2.0 + x
-        );
-    }
-    t
+    shared::scenario::wedge("paper-part1", n, std::f64::consts::FRAC_PI_2)
 }
 
 /// A file removed when dropped.

@@ -501,6 +501,26 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("branch-b6", include_str!("../scenarios/branch-b6.toml")),
 ];
 
+/// The TOML text of embedded scenario `base` with its followers replaced by `n` followers on a
+/// wedge behind the leader (rows 1.2 m apart, 1 m either side), each starting at its slot of
+/// the leader's initial pose (2, 2) with heading `heading`: for scaling runs and tests.
+pub fn wedge(base: &str, n: usize, heading: f64) -> String {
+    let mut t = embedded(base).unwrap_or_default().split("[[followers]]").next().unwrap_or_default().to_string();
+    for i in 0..n {
+        let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+        let row = (i / 2 + 1) as f64;
+        let (x, y) = (-1.2 * row, side * row);
+        let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+        t += &format!(
+            "\n[[followers]]\nl = {}\nphi = {phi}\ninitial = [{}, {}, {heading}]\n",
+            x.hypot(y),
+            2.0 - y,
+            2.0 + x
+        );
+    }
+    t
+}
+
 /// The TOML text of an embedded scenario.
 pub fn embedded(name: &str) -> Option<&'static str> {
     EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)

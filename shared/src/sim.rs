@@ -328,20 +328,7 @@ mod tests {
         // Eight followers in a wedge (up to 4.7 m behind) on a gentle snake: all converge. (On
         // the paper's ω = −sin 1.1t the far slots move backwards at times, which a unicycle
         // slot cannot follow.)
-        let mut t = crate::scenario::embedded("paper-part1")
-            .unwrap_or_default()
-            .split("[[followers]]")
-            .next()
-            .unwrap_or_default()
-            .to_string();
-        for i in 0..8 {
-            let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-            let row = (i / 2 + 1) as f64;
-            let (x, y) = (-1.2 * row, side * 1.0 * row);
-            let l = x.hypot(y);
-            let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-            t += &format!("\n[[followers]]\nl = {l}\nphi = {phi}\ninitial = [{}, {}, 1.5]\n", 2.0 - y, 2.0 + x);
-        }
+        let t = crate::scenario::wedge("paper-part1", 8, 1.5);
         let s = Scenario::from_toml(
             &t,
             "wedge",

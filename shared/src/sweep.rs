@@ -259,24 +259,7 @@ mod tests {
 
     #[test]
     fn eight_followers_keep_d_s_among_obstacles() {
-        let mut t = crate::scenario::embedded("branch-b1")
-            .unwrap_or_default()
-            .split("[[followers]]")
-            .next()
-            .unwrap_or_default()
-            .to_string();
-        for i in 0..8 {
-            let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-            let row = (i / 2 + 1) as f64;
-            let (x, y) = (-1.2 * row, side * 1.0 * row);
-            let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-            t += &format!(
-                "\n[[followers]]\nl = {}\nphi = {phi}\ninitial = [{}, {}, 1.5707963267948966]\n",
-                x.hypot(y),
-                2.0 - y,
-                2.0 + x
-            );
-        }
+        let t = crate::scenario::wedge("branch-b1", 8, std::f64::consts::FRAC_PI_2);
         let base = Scenario::from_toml(&t, "eight", &["duration=25".to_string()]).unwrap_or_else(|e| panic!("{e}"));
         let cfg = SweepConfig {
             base,
