@@ -191,11 +191,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
             .allowed_destination(Locality::Remote)
             .wait()
             .map_err(|e| anyhow::anyhow!("Zenoh publisher of {}: {e}", t.name()))?;
-        outbound.push((t.clone(), o, publisher));
+        outbound.push((t.name(), o, publisher));
     }
 
     // Zenoh → iceoryx2.
-    let mut inbound: BTreeMap<String, (Topic, Inbound)> = BTreeMap::new();
+    let mut inbound: BTreeMap<String, (Topic, String, Inbound)> = BTreeMap::new();
     for t in &routes.inbound {
         let i = match t {
             Topic::Measurement => Inbound::Measurement(Outlet::open(&node, t)?, Box::new(Measurement::ZERO)),
@@ -208,7 +208,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             other => anyhow::bail!("{} cannot cross hosts", other.name()),
         };
-        inbound.insert(remote::key(run_id, t), (t.clone(), i));
+        inbound.insert(remote::key(run_id, t), (t.clone(), t.name(), i));
     }
     let known: Vec<String> = robots
         .iter()
@@ -306,8 +306,14 @@ fn run(args: &Args) -> anyhow::Result<()> {
     guards.push(ws.attach_notification(&wakeup).map_err(transport::err("attach wakeup"))?);
     guards.push(ws.attach_notification(&poll).map_err(transport::err("attach poll"))?);
 
-    let mut counts = Counts::default();
+    // Every route counted from zero; the loop only increments (no allocation per sample).
+    let mut counts = Counts {
+        out: routes.outbound.iter().map(|t| (t.name(), 0)).collect(),
+        inn: routes.inbound.iter().map(|t| (t.name(), 0)).collect(),
+        ..Counts::default()
+    };
     let mut buf = Vec::with_capacity(1024);
+    let mut arrivals: VecDeque<Arrival> = VecDeque::new();
     let mut polls = 0u64;
     let mut done = false;
     let mut failure = None;
@@ -344,16 +350,24 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         }
                     }
                 }
-                if sent > 0 {
-                    *counts.out.entry(t.name()).or_default() += sent;
+                if let Some(c) = counts.out.get_mut(t.as_str()) {
+                    *c += sent;
                 }
             }
-            let arrivals: Vec<Arrival> = queue.lock().map(|mut q| q.drain(..).collect()).unwrap_or_default();
-            for a in arrivals {
+            // Swap the callbacks' queue for the (empty) one handled last time: no allocation
+            // per wake-up, and the lock is held only for the swap.
+            if let Ok(mut q) = queue.lock() {
+                std::mem::swap(&mut *q, &mut arrivals);
+            }
+            for a in arrivals.drain(..) {
                 match a {
                     Arrival::Data(key, bytes) => match inbound.get_mut(&key) {
-                        Some((t, i)) => match deliver(i, run_id, t, &bytes) {
-                            Ok(()) => *counts.inn.entry(t.name()).or_default() += 1,
+                        Some((t, name, i)) => match deliver(i, run_id, t, &bytes) {
+                            Ok(()) => {
+                                if let Some(c) = counts.inn.get_mut(name.as_str()) {
+                                    *c += 1;
+                                }
+                            }
                             Err(Delivery::Dropped(r)) => {
                                 *counts.dropped.entry(r.as_str()).or_default() += 1;
                                 tracing::debug!("dropped a sample on {key}: {}", r.as_str());

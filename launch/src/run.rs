@@ -216,6 +216,29 @@ impl Supervisor {
         }
     }
 
+    /// Starts again, at run time `t`, every process whose restart backoff is over: its stale
+    /// iceoryx2 resources go first so it can open its services again; `program` gives its
+    /// binary and arguments.
+    fn restart_due(
+        &mut self,
+        t: f64,
+        children: &mut Children,
+        config: &iceoryx2::config::Config,
+        mut program: impl FnMut(&Self, &str) -> anyhow::Result<(&'static str, Vec<String>)>,
+    ) -> anyhow::Result<()> {
+        let now = Instant::now();
+        let (due, later): (Vec<_>, Vec<_>) = self.pending.drain(..).partition(|(_, at)| *at <= now);
+        self.pending = later;
+        for (name, _) in due {
+            transport::reap_dead_nodes(config);
+            let (bin, args) = program(self, &name)?;
+            children.spawn(&name, bin, &args)?;
+            tracing::info!("t = {t:.2} s: restarted {name}");
+            self.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
+        }
+        Ok(())
+    }
+
     /// A child ended at run time `t`: note it and maybe schedule its restart.
     fn exited(&mut self, name: &str, status: std::process::ExitStatus, t: f64) -> anyhow::Result<()> {
         tracing::warn!("t = {t:.2} s: {name} ended ({status})");
@@ -504,28 +527,15 @@ fn record_run(
                     sup.exited(&name, st, now_t)?;
                 }
                 sup.inject(now_t, &children);
-                let due: Vec<String> = {
-                    let now = Instant::now();
-                    let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
-                    sup.pending = later;
-                    due.into_iter().map(|(n, _)| n).collect()
-                };
-                for name in due {
-                    // Its stale iceoryx2 resources go first, so it can open its services again.
-                    transport::reap_dead_nodes(&config);
-                    let (bin, args) = if name == "plant" {
+                sup.restart_due(now_t, &mut children, &config, |sup, name| {
+                    if name == "plant" {
                         // The new plant resumes from the last tick in the log.
                         rec.log.flush()?;
-                        let mut extra = vec!["--resume-from".to_string(), log_path.display().to_string()];
-                        extra.extend(sup.extra_args(&name));
-                        ("plant", common(&extra))
+                        Ok(("plant", common(&["--resume-from".to_string(), log_path.display().to_string()])))
                     } else {
-                        program(&sup, &name, true)
-                    };
-                    children.spawn(&name, bin, &args)?;
-                    tracing::info!("t = {now_t:.2} s: restarted {name}");
-                    sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: now_t });
-                }
+                        Ok(program(sup, name, true))
+                    }
+                })?;
                 for f in sup.log.drain(..) {
                     rec.log.write(&LogRecord::Fault(f))?;
                 }
@@ -633,16 +643,7 @@ fn host_loop(
                 sup.exited(&name, st, t)?;
             }
             sup.inject(t, children);
-            let now = Instant::now();
-            let (due, later): (Vec<_>, Vec<_>) = sup.pending.drain(..).partition(|(_, at)| *at <= now);
-            sup.pending = later;
-            for (name, _) in due {
-                transport::reap_dead_nodes(h.config);
-                let (bin, args) = program(sup, &name);
-                children.spawn(&name, bin, &args)?;
-                tracing::info!("t = {t:.2} s: restarted {name}");
-                sup.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
-            }
+            sup.restart_due(t, children, h.config, |sup, name| Ok(program(sup, name)))?;
             faults.append(&mut sup.log);
             Ok(())
         };
