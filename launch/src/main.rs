@@ -103,6 +103,10 @@ enum Command {
     ///
     /// A violation is a run where any robot came closer than d_s to an obstacle or to another
     /// robot. Fields are drawn beside the leader's obstacle-free path (seeded, reproducible).
+    /// From 5 s on it also reports, per mode: fields where some follower is not back within
+    /// 0.05 m of its slot at the end, the RMS and worst deviation, fields where a follower was
+    /// ever more than 3 m from its slot, the median time from the last obstacle passed to every
+    /// follower back in formation, and the worst field.
     Sweep {
         /// How obstacle fields are made (only `random`).
         #[arg(long, value_enum, default_value = "random")]
@@ -125,12 +129,31 @@ enum Command {
         /// Largest lateral offset of an obstacle from the leader's path (m).
         #[arg(long, default_value_t = 2.5)]
         spread: f64,
+        /// Length of every run (s); overrides the base scenario's `duration`.
+        #[arg(long, default_value_t = 40.0)]
+        duration: f64,
+        /// No obstacle where the leader is in the last this many seconds of its path, so the
+        /// formation has time to re-form before the end (s).
+        #[arg(long, default_value_t = 13.0)]
+        clear_tail: f64,
+        /// Measurement noise on (`noise.enabled = true`, the scenario's sigmas and seed).
+        #[arg(long)]
+        noise: bool,
+        /// Replace the base scenario's followers by a wedge of this many (rows 1.2 m apart, 1 m
+        /// either side), starting at their slots.
+        #[arg(long, value_name = "N")]
+        wedge: Option<usize>,
         /// Override a field of the base scenario; repeatable.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
         /// Also write every run and the per-mode summary as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
+        /// Draw the trajectories of the worst field (largest deviation after 5 s, in the last
+        /// mode run) to this PNG, and write that run (CSV, summary, scenario, every figure) to
+        /// the directory `<FILE without extension>-run/` beside it.
+        #[arg(long, value_name = "FILE")]
+        worst_figure: Option<PathBuf>,
         /// Print nothing but the table.
         #[arg(long, short)]
         quiet: bool,
@@ -320,11 +343,40 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             scenario,
             per_field,
             spread,
+            duration,
+            clear_tail,
+            noise,
+            wedge,
             set,
             json,
+            worst_figure,
             quiet,
         } => {
-            let base = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
+            let mut set_all = vec![format!("duration={duration}")];
+            if noise {
+                set_all.push("noise.enabled=true".to_string());
+            }
+            set_all.extend(set.iter().cloned());
+            let base = match wedge {
+                None => Scenario::load(&scenario, &set_all).map_err(BadInput::from)?,
+                Some(n) => {
+                    if n == 0 || n > shared::scenario::MAX_FOLLOWERS {
+                        return Err(BadInput(format!(
+                            "--wedge {n}: need 1 to {} followers",
+                            shared::scenario::MAX_FOLLOWERS
+                        ))
+                        .into());
+                    }
+                    Scenario::load(&scenario, &set_all).and_then(|s| s.with_wedge(n)).map_err(BadInput::from)?
+                }
+            };
+            if !(clear_tail.is_finite() && clear_tail >= 0.0 && clear_tail < base.duration) {
+                return Err(BadInput(format!(
+                    "--clear-tail {clear_tail}: must be >= 0 s and shorter than the run ({} s)",
+                    base.duration
+                ))
+                .into());
+            }
             if count == 0 || per_field == 0 || per_field > shared::sensor::MAX_OBSTACLES {
                 return Err(BadInput(format!(
                     "--count {count} --per-field {per_field}: need at least one field of 1 to {} obstacles",
@@ -341,7 +393,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Some(SweepMode::Paper) => vec![SafetyMode::Paper],
                 Some(SweepMode::Filter) => vec![SafetyMode::Filter],
             };
-            let cfg = shared::sweep::SweepConfig { base, count, seed, obstacles: per_field, spread, modes, threads: 0 };
+            let cfg = shared::sweep::SweepConfig {
+                base,
+                count,
+                seed,
+                obstacles: per_field,
+                spread,
+                modes,
+                threads: 0,
+                clear_tail,
+            };
             let bar = progress::bar("sweep", "runs", (cfg.count * cfg.modes.len()) as u64, quiet);
             let report = shared::sweep::run_sweep(&cfg, &|done, total| {
                 if let Some(bar) = &bar {
@@ -359,6 +420,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if !quiet {
                     println!("wrote {}", path.display());
                 }
+            }
+            if let Some(path) = worst_figure {
+                worst_field_figure(&cfg, &report, &path, quiet)?;
             }
             Ok(())
         }
@@ -403,6 +467,42 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// Re-runs the worst field of the sweep's last mode with `sim`'s output into
+/// `<path without extension>-run/` and copies its trajectories figure to `path`.
+fn worst_field_figure(
+    cfg: &shared::sweep::SweepConfig,
+    report: &shared::sweep::SweepReport,
+    path: &std::path::Path,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let Some(mode) = report.modes.last() else { return Ok(()) };
+    let Some(field) = mode.worst_field else { return Ok(()) };
+    let obstacles = report.field_obstacles(field).unwrap_or_default();
+    let mut scenario = cfg.base.clone();
+    scenario.safety.mode = mode.mode;
+    scenario.obstacles = obstacles.iter().map(|o| shared::scenario::Obstacle { position: *o }).collect();
+    scenario.name = format!("{} field {field} (seed {})", cfg.base.name, cfg.seed);
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "worst".to_string());
+    let dir = path.with_file_name(format!("{stem}-run"));
+    let file = dir.join("scenario.toml");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(&file, scenario.to_toml()).with_context(|| format!("cannot write {}", file.display()))?;
+    sim(&file.to_string_lossy(), &dir, &[], true, false)?;
+    let figure = dir.join("trajectories.png");
+    std::fs::copy(&figure, path).with_context(|| format!("cannot copy {} to {}", figure.display(), path.display()))?;
+    if !quiet {
+        println!(
+            "worst field {field} ({}: deviation {:.3} m after {} s): {} (run in {})",
+            serde_json::to_value(mode.mode).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default(),
+            mode.worst_deviation_after_5s,
+            shared::sweep::JUDGED_FROM,
+            path.display(),
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 fn sim(name: &str, out: &std::path::Path, set: &[String], quiet: bool, no_plots: bool) -> anyhow::Result<()> {

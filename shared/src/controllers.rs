@@ -7,9 +7,11 @@ use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
 use crate::reference::{Reference, follower_reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
+use crate::safe_slot::{Disc, SlotGuard};
 use crate::safety::{Intervention, SafetyFilter, Surroundings};
-use crate::scenario::{Limits, Profile, Scenario};
+use crate::scenario::{Limits, Profile, SafetyMode, Scenario};
 use crate::sensor::ObstacleReading;
+use crate::tracking::{Blend, KanayamaGains};
 use nalgebra::{Matrix2x3, Vector2};
 
 /// What the leader publishes to the followers every tick (SPEC §8: leader state).
@@ -294,6 +296,61 @@ pub struct FollowerOutput {
     pub gain_fallback: bool,
     /// What the safety layer did to the command.
     pub safety: Intervention,
+    /// How far the tracked point was moved from the formation slot, out of an obstacle's or a
+    /// robot's clearance (m; 0 when it was not, and always in `paper` mode).
+    pub slot_shift: f64,
+    /// The weight σ of the large-error tracking law in the command (0: the LQR alone).
+    pub recovery: f64,
+}
+
+/// `filter` mode's additions to a follower: the tracking law from any error
+/// ([`crate::tracking`]) and slots moved out of clearance discs ([`crate::safe_slot`]).
+#[derive(Debug, Clone)]
+struct Recovery {
+    gains: KanayamaGains,
+    blend: Blend,
+    guard: SlotGuard,
+    discs: Vec<Disc>,
+    obstacle_radius: f64,
+    speed: f64,
+}
+
+impl Recovery {
+    fn new(scenario: &Scenario) -> Self {
+        // The LQR gain at the leader's initial speed on a straight line, for the matching
+        // tracking-law gains.
+        let (h, n) = scenario.lqr_weights();
+        let v0 = scenario.leader.profile.v.at(0.0);
+        let r = Pose::zeros();
+        let u = Command::new(v0, 0.0);
+        let t = scenario.period;
+        let k = LqrSolver::new(h, n)
+            .solve(&crate::model::jacobian_state(&r, &u, t), &crate::model::jacobian_input(&r, t))
+            .map_or_else(|_| Matrix2x3::zeros(), |l| l.k);
+        let io = &scenario.ioaa;
+        Self {
+            gains: KanayamaGains::matching(&k, v0),
+            blend: Blend::default(),
+            guard: SlotGuard::new(),
+            discs: Vec::new(),
+            obstacle_radius: io.d_r + io.d_s + io.margin,
+            speed: scenario.limits.v_max,
+        }
+    }
+
+    /// The tracked points for the slot points `p` (k, k+1, k+2), out of every obstacle seen in
+    /// `scan` (from pose `own`). Other robots are left to the safety layer: moving the slot out
+    /// of their discs too (d_s + margin) was tried and made the formation worse (followers
+    /// pushed each other's slots around): 10 of 200 fields not re-formed instead of 5.
+    fn guard(&mut self, p: [Vector2<f64>; 3], own: &Pose, scan: &[ObstacleReading], t: f64) -> [Vector2<f64>; 3] {
+        self.discs.clear();
+        self.discs.extend(
+            scan.iter()
+                .map(|r| Disc { centre: crate::sensor::world_position(own, &r.rel), radius: self.obstacle_radius }),
+        );
+
+        self.guard.guard(p, &self.discs, self.speed, t)
+    }
 }
 
 /// A follower: observers of itself and of the leader (eqs. (3)-(7)), the feasible reference
@@ -311,6 +368,7 @@ pub struct FollowerController {
     last_leader_u: Option<Command>,
     last_out: Option<FollowerOutput>,
     safety: Option<SafetyFilter>,
+    recovery: Option<Recovery>,
 }
 
 impl FollowerController {
@@ -331,6 +389,7 @@ impl FollowerController {
             last_leader_u: None,
             last_out: None,
             safety: scenario.safety_filter(),
+            recovery: (scenario.safety.mode == SafetyMode::Filter).then(|| Recovery::new(scenario)),
         }
     }
 
@@ -345,6 +404,9 @@ impl FollowerController {
         self.own.restart(*z);
         self.resume_leader(leader_z);
         self.last_u = None;
+        if let Some(r) = &mut self.recovery {
+            r.guard.reset();
+        }
     }
 
     /// The commands the plant actually applied since the last tick to this follower and to the
@@ -395,6 +457,8 @@ impl FollowerController {
             slot: prev.map_or(crate::reference::Slot { l: 0.0, phi: 0.0 }, |p| p.slot),
             gain_fallback: false,
             safety,
+            slot_shift: 0.0,
+            recovery: 0.0,
         };
         self.last_out = Some(out);
         out
@@ -422,14 +486,28 @@ impl FollowerController {
         let s1 = s0.advanced(self.filter_omega, t);
         let s2 = s1.advanced(self.filter_omega, t);
         let l0 = self.leader.s;
-        let reference = if s0 == s1 && s1 == s2 {
-            follower_reference(&l0, &leader.u, &leader.u_next, &s0.slot(), t)
-        } else {
-            let l1 = step(&l0, &leader.u, t);
-            let l2 = step(&l1, &leader.u_next, t);
-            through_points(slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot()), t)
+        let own = self.own.s;
+        let (reference, slot_shift) = match &mut self.recovery {
+            None if s0 == s1 && s1 == s2 => (follower_reference(&l0, &leader.u, &leader.u_next, &s0.slot(), t), 0.0),
+            None => {
+                let l1 = step(&l0, &leader.u, t);
+                let l2 = step(&l1, &leader.u_next, t);
+                let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
+                (through_points(p[0], p[1], p[2], t), 0.0)
+            }
+            Some(rec) => {
+                let l1 = step(&l0, &leader.u, t);
+                let l2 = step(&l1, &leader.u_next, t);
+                let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
+                let q = rec.guard(p, &own, scan, t);
+                (through_points(q[0], q[1], q[2], t), (q[0] - p[0]).norm())
+            }
         };
-        let (u, gain_fallback) = track(&mut self.lqr, &self.own.s, &reference, t);
+        let (u, gain_fallback) = track(&mut self.lqr, &own, &reference, t);
+        let (u, recovery) = match &self.recovery {
+            Some(rec) => rec.blend.mix(&own, &reference, u, &rec.gains),
+            None => (u, 0.0),
+        };
         let u = saturate(u, &self.limits);
         let (u, safety) = match &mut self.safety {
             Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
@@ -445,6 +523,8 @@ impl FollowerController {
             slot: s0.slot(),
             gain_fallback,
             safety,
+            slot_shift,
+            recovery,
         };
         self.last_out = Some(out);
         out

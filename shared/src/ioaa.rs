@@ -50,6 +50,9 @@ pub struct IoaaConfig {
     pub detour_time: f64,
     /// T_c (s).
     pub period: f64,
+    /// `filter` mode: the Step 3 detour clears every active obstacle, not only the one in part
+    /// one (see [`shortest_shift`]); `false` is the paper's Step 3.
+    pub clear_all: bool,
 }
 
 /// The five parts of the detection range (Table 1, Fig. 2).
@@ -315,6 +318,7 @@ struct Scratch {
     targets: Vec<Slot>,
     left: Vec<(f64, Vector2<f64>)>,
     right: Vec<(f64, Vector2<f64>)>,
+    ys: Vec<f64>,
 }
 
 impl Ioaa {
@@ -430,7 +434,7 @@ impl Ioaa {
                 }
             }
         }
-        self.update_detour(tick);
+        self.update_detour(tick, &mut sc.ys);
         let (mode, l_d) = self.decide(&mut sc);
         self.mode = mode;
         for (s, t) in self.slots.iter_mut().zip(&sc.targets) {
@@ -448,8 +452,24 @@ impl Ioaa {
         &self.events
     }
 
-    fn update_detour(&mut self, tick: u64) {
+    fn update_detour(&mut self, tick: u64, ys: &mut Vec<f64>) {
         let len = (self.cfg.detour_time / self.cfg.period).round().max(1.0) as u64;
+        if self.cfg.clear_all {
+            let r = self.cfg.d_r + self.cfg.d_s + self.cfg.margin;
+            ys.clear();
+            ys.extend(self.tracks.iter().filter_map(|t| match t {
+                Track::Active { y, .. } => Some(*y),
+                _ => None,
+            }));
+            let to = shortest_shift(ys, r, self.detour.to);
+            if to != self.detour.to {
+                let from = self.detour.offset(tick);
+                self.detour = Ramp { from, to, start: tick, len };
+            }
+            // The cause is whichever obstacle the shift clears (for the DETOUR flag).
+            self.detour_cause = (to != 0.0).then_some(0);
+            return;
+        }
         if let Some(c) = self.detour_cause {
             if !matches!(self.tracks.get(usize::from(c)), Some(Track::Active { .. })) {
                 let from = self.detour.offset(tick);
@@ -551,6 +571,33 @@ impl Ioaa {
     }
 }
 
+/// The leader's sideways shift (m, left positive) of the shortest detour that keeps every
+/// obstacle of lateral offset `ys` (on the undetoured path) at least `r` from the shifted path:
+/// the δ of smallest |δ| outside every interval (y − r, y + r) (0 if no interval holds 0). The
+/// side in force (the sign of `current`) is kept while a clear shift on it is no more than
+/// 0.5 m longer than the shortest, so a newly seen obstacle does not flip the detour across.
+pub fn shortest_shift(ys: &[f64], r: f64, current: f64) -> f64 {
+    let clear = |d: f64| ys.iter().all(|y| (y - d).abs() >= r - 1e-9);
+    let mut best: Option<f64> = None;
+    let mut best_same: Option<f64> = None;
+    let candidates = std::iter::once(0.0).chain(ys.iter().flat_map(|y| [y - r, y + r]));
+    for d in candidates.filter(|d| clear(*d)) {
+        // Shorter wins; between equals, the left (positive) one, so the choice is unique.
+        let better = |b: Option<f64>| b.is_none_or(|b: f64| d.abs() < b.abs() || (d.abs() == b.abs() && d > b));
+        if better(best) {
+            best = Some(d);
+        }
+        if d * current > 0.0 && better(best_same) {
+            best_same = Some(d);
+        }
+    }
+    let best = best.unwrap_or(0.0);
+    match best_same {
+        Some(d) if d.abs() <= best.abs() + 0.5 => d,
+        _ => best,
+    }
+}
+
 /// Lateral extents of the nominal shape: max l sin φ on the left, min on the right.
 fn extents(nominal: &[Slot]) -> (f64, f64) {
     let mut left = 0.0f64;
@@ -611,7 +658,16 @@ mod tests {
     use std::f64::consts::FRAC_PI_2;
 
     fn cfg() -> IoaaConfig {
-        IoaaConfig { d_s: 0.6, d_r: 0.2, d_l: 4.0, margin: 0.1, filter_omega: 2.5, detour_time: 2.0, period: 0.01 }
+        IoaaConfig {
+            d_s: 0.6,
+            d_r: 0.2,
+            d_l: 4.0,
+            margin: 0.1,
+            filter_omega: 2.5,
+            detour_time: 2.0,
+            period: 0.01,
+            clear_all: false,
+        }
     }
 
     fn nominal() -> Vec<Slot> {
@@ -727,6 +783,25 @@ mod tests {
         assert!((gap - 0.7).abs() < 1e-9, "gap {gap}");
         assert!((t[1].l * t[1].phi.sin() - lat).abs() < 1e-12);
         assert!(t[1].l > 1.7);
+    }
+
+    #[test]
+    fn shortest_shift_clears_every_obstacle() {
+        let r = 0.9;
+        // Nothing in the way: no shift.
+        assert_eq!(shortest_shift(&[1.5, -2.0], r, 0.0), 0.0);
+        // One obstacle 0.6 m right of the path: 0.3 m left clears it.
+        assert!((shortest_shift(&[-0.6], r, 0.0) - 0.3).abs() < 1e-12);
+        // The field of issue 12: 0.8 m left and 0.6 m right, 1.4 m apart (less than 2r): the
+        // leader cannot pass between them; right of both (−1.5) is shorter than left (+1.7).
+        let d = shortest_shift(&[0.8, -0.6], r, 0.0);
+        assert!((d + 1.5).abs() < 1e-12, "{d}");
+        for y in [0.8, -0.6] {
+            assert!((y - d).abs() >= r - 1e-9);
+        }
+        // A detour already going left stays left while that is at most 0.5 m longer.
+        assert!((shortest_shift(&[0.8, -0.6], r, 0.3) - 1.7).abs() < 1e-12);
+        assert!((shortest_shift(&[2.0, -0.6], r, 0.3) - 0.3).abs() < 1e-12);
     }
 
     #[test]

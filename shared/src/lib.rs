@@ -23,6 +23,8 @@
 //! - [`sweep`]: random obstacle fields in both safety modes, on all cores.
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
 //! - [`safety`]: the safety layer that guarantees d_s (SPEC §6).
+//! - [`tracking`]: `filter` mode's tracking law from any error, blended with the LQR.
+//! - [`safe_slot`]: `filter` mode's slots moved out of obstacle and robot clearance.
 //! - [`codec`]: the one module that knows bincode.
 //! - [`flightlog`]: the flight log of multi-process runs.
 //! - [`messages`]: the `#[repr(C)]` payloads that cross processes.
@@ -48,9 +50,11 @@ pub mod record;
 pub mod reference;
 pub mod remote;
 pub mod riccati;
+pub mod safe_slot;
 pub mod safety;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;
 pub mod sweep;
+pub mod tracking;
 pub mod transport;

@@ -82,7 +82,17 @@ pub struct RobotSummary {
     pub final_deviation: f64,
     /// Minimum distance to each obstacle, in scenario order.
     pub min_obstacle_distance: Vec<MinAt>,
+    /// Followers: for how long the point tracked (`x_d, y_d`) was moved away from the formation
+    /// slot of the leader's estimate by more than [`SLOT_MOVED`] (`filter` mode moves it out of
+    /// obstacle clearance) (s); 0 for the leader.
+    pub slot_moved_s: f64,
+    /// Followers: the farthest it was moved (m).
+    pub slot_moved_max: f64,
 }
+
+/// A tracked point farther than this from the slot counts as moved (m): above the difference
+/// of the leader's and a follower's estimate of the leader.
+pub const SLOT_MOVED: f64 = 0.01;
 
 /// The closest two robots came.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -180,6 +190,8 @@ pub struct Metrics {
     sq_n: Vec<u64>,
     max_dev: Vec<f64>,
     final_dev: Vec<f64>,
+    moved_s: Vec<f64>,
+    moved_max: Vec<f64>,
     min_obs: Vec<Vec<MinAt>>,
     min_pair: Option<PairMin>,
     events: Vec<EventSummary>,
@@ -207,6 +219,8 @@ impl Metrics {
             sq_n: vec![0; n],
             max_dev: vec![0.0; n],
             final_dev: vec![0.0; n],
+            moved_s: vec![0.0; n],
+            moved_max: vec![0.0; n],
             min_pair: None,
             events: Vec::new(),
             corrective: Vec::new(),
@@ -233,6 +247,14 @@ impl Metrics {
             }
             self.max_dev[i] = self.max_dev[i].max(d);
             self.final_dev[i] = d;
+            if i > 0 {
+                let slot = crate::reference::Slot { l: r.l, phi: r.phi };
+                let shift = (r.desired - crate::reference::slot_point(&rows[0].estimate, &slot)).norm();
+                if shift > SLOT_MOVED {
+                    self.moved_s[i] += self.scenario.period;
+                    self.moved_max[i] = self.moved_max[i].max(shift);
+                }
+            }
             for (j, o) in self.obstacles.iter().enumerate() {
                 let dist = (r.truth.xy() - o).norm();
                 if dist < self.min_obs[i][j].distance {
@@ -293,6 +315,8 @@ impl Metrics {
                         max_deviation: self.max_dev[i],
                         final_deviation: self.final_dev[i],
                         min_obstacle_distance: self.min_obs[i].clone(),
+                        slot_moved_s: self.moved_s[i],
+                        slot_moved_max: self.moved_max[i],
                     },
                 )
             })

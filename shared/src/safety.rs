@@ -16,8 +16,12 @@
 //! > 2T v_i (d·e_i) ≥ −γ h_k / 2   (C_rob, robot i's share; j imposes the mirror image)
 //!
 //! the pair again has h_{k+1} ≥ (1 − γ) h_k. Every robot filters its own command and reads the
-//! others' positions from the plant's measurements (exact when noise is off; with noise the
-//! guarantee holds up to the measurement error).
+//! others' positions from the plant's measurements: exact when noise is off; with noise the
+//! measured distance is off by the noise of both robots, so between robots d_s is raised by
+//! `robot_margin`, a stated bound on that error (5 σ of the measurement noise of the
+//! difference, [`crate::scenario::Scenario::noise_margin`]), and the true distance stays
+//! ≥ d_s while the noise stays within it. Obstacle readings come from the sensor's relative
+//! states of the true pose and need no margin.
 //!
 //! Both conditions restrict v alone and v = 0 always meets them (h_{k+1} = h_k): braking is
 //! always safe. To steer around rather than stop, obstacles also get a look-ahead condition on
@@ -43,11 +47,14 @@ pub struct SafetyParams {
     pub lookahead: f64,
     /// Robots closer than this (m) are considered.
     pub robot_range: f64,
+    /// Added to d_s between robots (m): the bound on the error of a measured robot-robot
+    /// distance ([`crate::scenario::Scenario::noise_margin`]); 0 when measurements are exact.
+    pub robot_margin: f64,
 }
 
 impl Default for SafetyParams {
     fn default() -> Self {
-        Self { decay: 20.0, lookahead: 0.3, robot_range: 4.0 }
+        Self { decay: 20.0, lookahead: 0.3, robot_range: 4.0, robot_margin: 0.0 }
     }
 }
 
@@ -110,7 +117,10 @@ impl SafetyFilter {
     pub fn filter(&mut self, nominal: Command, env: &Surroundings<'_>) -> (Command, Intervention) {
         let t = self.period;
         let gamma = (self.params.decay * t).clamp(1e-6, 1.0);
-        let ds2 = self.d_s * self.d_s;
+        // The boundary itself, 1 µm out: h_{k+1} ≥ (1 − γ) h_k holds exactly in real numbers,
+        // and this keeps round-off from ever putting a robot a hair inside d_s.
+        let ds = self.d_s + 1e-6;
+        let ds2 = ds * ds;
         let a = self.params.lookahead;
         self.hard.clear();
         self.soft.clear();
@@ -123,18 +133,20 @@ impl SafetyFilter {
             self.hard.push(Half { a: [-2.0 * t * x, 0.0], b: -gamma * h });
             // Look-ahead point: p_a − o = (a − x, −y) in the body frame.
             let (dx, dy) = (a - x, -y);
-            let ra = self.d_s + a;
+            let ra = ds + a;
             let ha = dx * dx + dy * dy - ra * ra;
             self.soft.push(Half { a: [2.0 * t * dx, 2.0 * t * a * dy], b: -gamma * ha });
         }
         let p = env.own.xy();
+        let dr = ds + self.params.robot_margin;
+        let dr2 = dr * dr;
         for q in env.others {
             let d = p - q;
             let n2 = d.norm_squared();
             if n2 > self.params.robot_range * self.params.robot_range {
                 continue;
             }
-            let h = n2 - ds2;
+            let h = n2 - dr2;
             self.hard.push(Half { a: [2.0 * t * d.dot(&e), 0.0], b: -gamma * h / 2.0 });
         }
         let u0 = [nominal.x, nominal.y];
@@ -144,7 +156,14 @@ impl SafetyFilter {
         let w = [1.0, a * a];
         let bounds = [self.v_max, self.omega_max];
         if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &self.soft) {
-            return (Command::new(u[0], u[1]), Intervention::Adjusted);
+            // Look-ahead conditions whose half-planes all pass near the origin can leave only
+            // u ≈ 0: the robot would stand still for good (it does not move, so nothing
+            // changes). Then they are dropped like infeasible ones; the centre conditions
+            // still hold.
+            let stalled = u[0].abs() < STALL_V && u0[0].abs() > 4.0 * STALL_V;
+            if !stalled {
+                return (Command::new(u[0], u[1]), Intervention::Adjusted);
+            }
         }
         if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &[]) {
             return (Command::new(u[0], u[1]), Intervention::Adjusted);
@@ -152,6 +171,10 @@ impl SafetyFilter {
         (Command::new(0.0, nominal.y.clamp(-self.omega_max, self.omega_max)), Intervention::Braked)
     }
 }
+
+/// Below this speed (m/s) a look-ahead-constrained command counts as standing still (while the
+/// nominal one is at least four times as fast).
+const STALL_V: f64 = 0.05;
 
 /// min Σ w_i (u_i − u0_i)² s.t. every half-plane of `a` and `b` and |u_i| ≤ bounds_i, by
 /// active-set enumeration (at most two constraints are active at the optimum in two

@@ -521,6 +521,33 @@ pub fn wedge(base: &str, n: usize, heading: f64) -> String {
     t
 }
 
+impl Scenario {
+    /// This scenario with its followers replaced by `n` on the wedge of [`wedge`], placed
+    /// around the leader's initial pose (each at its slot, with the leader's heading), and
+    /// validated again.
+    pub fn with_wedge(&self, n: usize) -> Result<Self, ScenarioError> {
+        let mut s = self.clone();
+        let [lx, ly, lth] = s.leader.initial;
+        s.followers = (0..n)
+            .map(|i| {
+                let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+                let row = (i / 2 + 1) as f64;
+                let (x, y) = (-1.2 * row, side * row);
+                let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+                let (sin, cos) = lth.sin_cos();
+                Follower {
+                    l: x.hypot(y),
+                    phi,
+                    initial: [lx + cos * x - sin * y, ly + sin * x + cos * y, lth],
+                    estimate: None,
+                }
+            })
+            .collect();
+        s.name = format!("{} (wedge of {n})", self.name);
+        Self::from_toml(&s.to_toml(), &s.name, &[])
+    }
+}
+
 /// The TOML text of an embedded scenario.
 pub fn embedded(name: &str) -> Option<&'static str> {
     EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
@@ -637,6 +664,15 @@ impl Scenario {
         }
     }
 
+    /// The margin (m) added to d_s between robots for measurement noise: robots read each
+    /// other's positions from the plant's measurements, so with noise on a measured distance
+    /// is off by the noise of both. The stated bound is 5 σ of that difference:
+    /// 5 · √(σ_x² + σ_y²) of the observer's R (`observer.r_sigma`), 0 with noise off. (A 5 σ
+    /// Gaussian tail is 3·10⁻⁷ per tick.)
+    pub fn noise_margin(&self) -> f64 {
+        if self.noise.enabled { 5.0 * self.observer.r_sigma[0].hypot(self.observer.r_sigma[1]) } else { 0.0 }
+    }
+
     /// The safety filter of one robot, if the mode has one.
     pub fn safety_filter(&self) -> Option<crate::safety::SafetyFilter> {
         (self.safety.mode == SafetyMode::Filter).then(|| {
@@ -645,6 +681,7 @@ impl Scenario {
                     decay: self.safety.decay,
                     lookahead: self.safety.lookahead,
                     robot_range: self.safety.robot_range,
+                    robot_margin: self.noise_margin(),
                 },
                 self.ioaa.d_s,
                 self.period,
@@ -664,6 +701,7 @@ impl Scenario {
             filter_omega: self.ioaa.filter_omega,
             detour_time: self.ioaa.detour_time,
             period: self.period,
+            clear_all: self.safety.mode == SafetyMode::Filter,
         }
     }
 

@@ -182,6 +182,31 @@ mod tests {
     }
 
     #[test]
+    fn follower_left_behind_by_obstacles_comes_back() {
+        // The field of issue 12: with the paper-part1 path and these three obstacles the
+        // follower f2 ended 29 m from its slot (it looped near (−5, 3)) and the leader detoured
+        // 5 m. Now every robot keeps d_s and every follower ends within 0.05 m of its slot.
+        let (s, _) = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "obstacles=[{position=[4.672,4.189]},{position=[6.147,4.553]},{position=[10.969,10.854]}]",
+            ],
+        );
+        for (name, r) in &s.robots.0 {
+            for m in &r.min_obstacle_distance {
+                assert!(m.distance >= 0.6, "{name} came {} m close at {} s", m.distance, m.t);
+            }
+            assert!(r.final_deviation < 0.05, "{name}: {r:?}");
+            if name != "leader" {
+                assert!(r.max_deviation < 5.0, "{name}: {r:?}");
+            }
+        }
+        assert!(robot(&s, "leader").max_deviation < 1.5, "{:?}", robot(&s, "leader"));
+        assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);
@@ -317,10 +342,29 @@ mod tests {
     }
 
     #[test]
-    fn filter_changes_nothing_without_obstacles() {
-        let (_, filtered) = run("paper-part1", &["safety.mode=filter"]);
-        let (_, paper) = run("paper-part1", &["safety.mode=paper"]);
-        assert!(filtered == paper, "no obstacle within d_l: the commands must equal the unfiltered ones");
+    fn filter_changes_nothing_without_obstacles_once_formed() {
+        // No obstacle: the safety layer passes every command and, once each follower is within
+        // the LQR's region, the tracking law is out too, so both modes converge to the same
+        // motion. (The start-up transient from the paper's initial poses, 1 m and more from the
+        // slots, uses the large-error tracking law in `filter` mode.)
+        let (fs, filtered) = run("paper-part1", &["safety.mode=filter"]);
+        let (ps, paper) = run("paper-part1", &["safety.mode=paper"]);
+        let last = |csv: &[u8]| {
+            let text = String::from_utf8_lossy(csv).into_owned();
+            text.lines().rev().take(3).map(str::to_string).collect::<Vec<_>>()
+        };
+        let (a, b) = (last(&filtered), last(&paper));
+        for (ra, rb) in a.iter().zip(&b) {
+            let fa: Vec<f64> = ra.split(',').skip(2).filter_map(|x| x.parse().ok()).collect();
+            let fb: Vec<f64> = rb.split(',').skip(2).filter_map(|x| x.parse().ok()).collect();
+            assert_eq!(fa.len(), fb.len());
+            for (x, y) in fa.iter().zip(&fb) {
+                assert!((x - y).abs() < 1e-6, "{ra}\n{rb}");
+            }
+        }
+        for f in ["f1", "f2"] {
+            assert!(robot(&fs, f).settle_time.is_some() && robot(&ps, f).settle_time.is_some());
+        }
     }
 
     #[test]

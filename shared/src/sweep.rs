@@ -26,7 +26,17 @@ pub struct SweepConfig {
     pub modes: Vec<SafetyMode>,
     /// Worker threads (0: all cores).
     pub threads: usize,
+    /// The last this many seconds of the leader's path get no obstacle, so every run has time
+    /// to re-form before it ends (s).
+    pub clear_tail: f64,
 }
+
+/// Deviations are judged from this run time on (s): the first seconds are the start-up
+/// transient from the scenario's initial poses.
+pub const JUDGED_FROM: f64 = 5.0;
+
+/// A follower farther than this from its slot after [`JUDGED_FROM`] has left the formation (m).
+pub const LEFT_FORMATION: f64 = 3.0;
 
 /// One field in one mode.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -45,6 +55,20 @@ pub struct SweepRun {
     pub violation: bool,
     /// RMS formation deviation of the followers over the whole run (m).
     pub formation_rms: f64,
+    /// RMS formation deviation of the followers from [`JUDGED_FROM`] on (m).
+    pub formation_rms_after_5s: f64,
+    /// The largest deviation of any follower at any tick from [`JUDGED_FROM`] on (m).
+    pub max_deviation_after_5s: f64,
+    /// The largest deviation of any follower at the last tick (m).
+    pub final_deviation: f64,
+    /// Whether every follower ended within the settle threshold (0.05 m) of its slot.
+    pub restored: bool,
+    /// Run time of the last IOAA `passed` event: the last obstacle behind the rearmost
+    /// follower (s); null if no obstacle was ever detected.
+    pub last_passed: Option<f64>,
+    /// Time from `last_passed` (or 0) until every follower is within 0.05 m of its slot and
+    /// stays there to the end (s; 0 if it never left); null if that never happens.
+    pub reform_time: Option<f64>,
 }
 
 /// Aggregates of one mode.
@@ -64,6 +88,22 @@ pub struct ModeSummary {
     pub mean_formation_rms: f64,
     /// Largest of them (m).
     pub max_formation_rms: f64,
+    /// Mean over runs of the followers' RMS deviation from [`JUDGED_FROM`] on (m).
+    pub mean_formation_rms_after_5s: f64,
+    /// Largest of them (m).
+    pub max_formation_rms_after_5s: f64,
+    /// Runs where some follower did not end within 0.05 m of its slot.
+    pub not_restored: usize,
+    /// The largest deviation of any follower at any tick after [`JUDGED_FROM`], over all runs (m).
+    pub worst_deviation_after_5s: f64,
+    /// Runs where some follower was more than [`LEFT_FORMATION`] from its slot after
+    /// [`JUDGED_FROM`].
+    pub left_formation: usize,
+    /// Median over the restored runs of the time from the last obstacle passed to every
+    /// follower back in formation (s); null if no run was restored.
+    pub median_reform_time: Option<f64>,
+    /// The field with the largest `max_deviation_after_5s` (ties: the lowest index).
+    pub worst_field: Option<usize>,
 }
 
 /// The sweep's result.
@@ -102,6 +142,9 @@ fn field(cfg: &SweepConfig, path: &[[f64; 2]], i: usize) -> Vec<Obstacle> {
         .collect();
     let keep = cfg.base.ioaa.d_s + cfg.base.ioaa.d_r + 0.5;
     let from = path.len() / 6;
+    // The leader reaches an obstacle at tick k of its path: none in the last `clear_tail` s.
+    let tail = (cfg.clear_tail.max(0.0) / cfg.base.period).round() as usize;
+    let path = &path[..path.len().saturating_sub(tail).max(from + 2).min(path.len())];
     let mut out = Vec::with_capacity(cfg.obstacles);
     let mut tries = 0;
     while out.len() < cfg.obstacles && tries < 10_000 {
@@ -127,8 +170,17 @@ fn run_one(cfg: &SweepConfig, obstacles: &[Obstacle], field: usize, mode: Safety
     let mut sim = Simulation::new(&s);
     let (mut min_o, mut min_r) = (f64::INFINITY, f64::INFINITY);
     let (mut sq, mut n) = (0.0, 0u64);
+    let (mut sq5, mut n5, mut max5) = (0.0, 0u64, 0.0f64);
+    let mut final_dev = 0.0f64;
+    let mut last_passed = None;
+    // The last tick time at which some follower was out of formation.
+    let mut last_out: Option<f64> = None;
     while !sim.done() {
         let t = sim.step();
+        if t.leader.events.iter().any(|e| e.kind == crate::ioaa::EventKind::Passed) {
+            last_passed = Some(t.t);
+        }
+        let mut tick_max = 0.0f64;
         for (i, r) in t.rows.iter().enumerate() {
             let p = r.truth.xy();
             for o in &pts {
@@ -141,10 +193,26 @@ fn run_one(cfg: &SweepConfig, obstacles: &[Obstacle], field: usize, mode: Safety
                 let d = r.deviation();
                 sq += d * d;
                 n += 1;
+                if t.t >= JUDGED_FROM - 1e-9 {
+                    sq5 += d * d;
+                    n5 += 1;
+                }
+                // NaN counts as out of formation.
+                tick_max = if d.is_nan() { f64::INFINITY } else { tick_max.max(d) };
             }
         }
+        if t.t >= JUDGED_FROM - 1e-9 {
+            max5 = max5.max(tick_max);
+        }
+        if tick_max >= crate::record::SETTLE_THRESHOLD {
+            last_out = Some(t.t);
+        }
+        final_dev = tick_max;
     }
     let d_s = cfg.base.ioaa.d_s;
+    let restored = final_dev < crate::record::SETTLE_THRESHOLD;
+    let from = last_passed.unwrap_or(0.0);
+    let reform_time = restored.then(|| last_out.map_or(0.0, |t| (t + s.period - from).max(0.0)));
     SweepRun {
         field,
         mode,
@@ -153,7 +221,20 @@ fn run_one(cfg: &SweepConfig, obstacles: &[Obstacle], field: usize, mode: Safety
         min_robot_distance: min_r,
         violation: min_o < d_s || min_r < d_s,
         formation_rms: if n > 0 { (sq / n as f64).sqrt() } else { 0.0 },
+        formation_rms_after_5s: if n5 > 0 { (sq5 / n5 as f64).sqrt() } else { 0.0 },
+        max_deviation_after_5s: max5,
+        final_deviation: final_dev,
+        restored,
+        last_passed,
+        reform_time,
     }
+}
+
+/// The median of `v` (sorted in place); None if empty.
+fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    (n > 0).then(|| if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
 }
 
 /// Runs the sweep; `progress(done, total)` is called as runs finish (from worker threads).
@@ -197,6 +278,18 @@ pub fn run_sweep(cfg: &SweepConfig, progress: &(dyn Fn(usize, usize) + Sync)) ->
                 min_robot_distance: rs.iter().map(|r| r.min_robot_distance).fold(f64::INFINITY, f64::min),
                 mean_formation_rms: rs.iter().map(|r| r.formation_rms).sum::<f64>() / k,
                 max_formation_rms: rs.iter().map(|r| r.formation_rms).fold(0.0, f64::max),
+                mean_formation_rms_after_5s: rs.iter().map(|r| r.formation_rms_after_5s).sum::<f64>() / k,
+                max_formation_rms_after_5s: rs.iter().map(|r| r.formation_rms_after_5s).fold(0.0, f64::max),
+                not_restored: rs.iter().filter(|r| !r.restored).count(),
+                worst_deviation_after_5s: rs.iter().map(|r| r.max_deviation_after_5s).fold(0.0, f64::max),
+                left_formation: rs.iter().filter(|r| r.max_deviation_after_5s > LEFT_FORMATION).count(),
+                median_reform_time: median(&mut rs.iter().filter_map(|r| r.reform_time).collect::<Vec<_>>()),
+                worst_field: rs
+                    .iter()
+                    .max_by(|a, b| {
+                        a.max_deviation_after_5s.total_cmp(&b.max_deviation_after_5s).then(b.field.cmp(&a.field))
+                    })
+                    .map(|r| r.field),
             }
         })
         .collect();
@@ -204,7 +297,7 @@ pub fn run_sweep(cfg: &SweepConfig, progress: &(dyn Fn(usize, usize) + Sync)) ->
 }
 
 impl SweepReport {
-    /// The per-mode table for a person.
+    /// The per-mode table for a person: clearance, then what the formation paid.
     pub fn table(&self) -> String {
         let mut s = format!(
             "{} random obstacle fields along {} (seed {}), d_s = {} m\n",
@@ -214,9 +307,12 @@ impl SweepReport {
             self.d_s
         );
         s += "mode     runs  violations  min obstacle dist  min robot dist  formation RMS mean / max\n";
-        for m in &self.modes {
-            let name =
-                serde_json::to_value(m.mode).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default();
+        let names: Vec<String> = self
+            .modes
+            .iter()
+            .map(|m| serde_json::to_value(m.mode).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default())
+            .collect();
+        for (m, name) in self.modes.iter().zip(&names) {
             s += &format!(
                 "{name:<8} {:>4}  {:>10}  {:>15.3} m  {:>12.3} m  {:.4} / {:.4} m\n",
                 m.runs,
@@ -227,7 +323,27 @@ impl SweepReport {
                 m.max_formation_rms
             );
         }
+        s += &format!(
+            "after {JUDGED_FROM} s: mode  not back at end  RMS mean / max        worst deviation  fields > {LEFT_FORMATION} m  median re-form  worst field\n"
+        );
+        for (m, name) in self.modes.iter().zip(&names) {
+            let reform = m.median_reform_time.map_or("-".to_string(), |t| format!("{t:.2} s"));
+            let worst = m.worst_field.map_or("-".to_string(), |f| f.to_string());
+            s += &format!(
+                "              {name:<6} {:>15}  {:.4} / {:<8.4} m  {:>13.3} m  {:>13}  {reform:>14}  {worst:>11}\n",
+                m.not_restored,
+                m.mean_formation_rms_after_5s,
+                m.max_formation_rms_after_5s,
+                m.worst_deviation_after_5s,
+                m.left_formation
+            );
+        }
         s
+    }
+
+    /// The obstacles of field `field`.
+    pub fn field_obstacles(&self, field: usize) -> Option<&[[f64; 2]]> {
+        self.runs.iter().find(|r| r.field == field).map(|r| r.obstacles.as_slice())
     }
 }
 
@@ -246,6 +362,7 @@ mod tests {
             spread: 2.0,
             modes: vec![SafetyMode::Paper, SafetyMode::Filter],
             threads: 0,
+            clear_tail: 0.0,
         };
         let r = run_sweep(&cfg, &|_, _| {});
         assert_eq!(r.runs.len(), 12);
@@ -255,6 +372,64 @@ mod tests {
         // Same seed, same fields.
         let again = run_sweep(&cfg, &|_, _| {});
         assert_eq!(again, r);
+    }
+
+    #[test]
+    fn filter_mode_re_forms_after_random_fields() {
+        // 20 random fields of 3 obstacles along the part-1 path, 40 s runs with the last 13 s
+        // obstacle-free: no violation, and the formation back (every follower within 0.05 m of
+        // its slot at the end) in at least 18 of them. Measured when written: 20 of 20.
+        let base = Scenario::load("paper-part1", &["duration=40".to_string()]).unwrap_or_else(|e| panic!("{e}"));
+        let cfg = SweepConfig {
+            base,
+            count: 20,
+            seed: 11,
+            obstacles: 3,
+            spread: 2.5,
+            modes: vec![SafetyMode::Filter],
+            threads: 0,
+            clear_tail: 13.0,
+        };
+        let r = run_sweep(&cfg, &|_, _| {});
+        let m = &r.modes[0];
+        assert_eq!(m.violations, 0, "{}", r.table());
+        assert!(m.runs - m.not_restored >= 18, "{}", r.table());
+        assert!(m.median_reform_time.is_some(), "{}", r.table());
+        for run in &r.runs {
+            assert_eq!(run.restored, run.final_deviation < crate::record::SETTLE_THRESHOLD);
+            assert!(run.max_deviation_after_5s >= run.final_deviation);
+        }
+    }
+
+    #[test]
+    fn obstacles_stay_out_of_the_clear_tail() {
+        let base = Scenario::load("paper-part1", &["duration=40".to_string()]).unwrap_or_else(|e| panic!("{e}"));
+        let cfg = SweepConfig {
+            base,
+            count: 30,
+            seed: 2,
+            obstacles: 4,
+            spread: 0.0,
+            modes: vec![],
+            threads: 1,
+            clear_tail: 13.0,
+        };
+        let path = leader_path(&cfg.base);
+        // With no lateral spread every obstacle is on the path at or before 27 s.
+        let cut = path.len() - 1300;
+        for i in 0..cfg.count {
+            for o in field(&cfg, &path, i) {
+                let k = path
+                    .iter()
+                    .enumerate()
+                    .min_by(|a, b| {
+                        let d = |p: &[f64; 2]| (p[0] - o.position[0]).hypot(p[1] - o.position[1]);
+                        d(a.1).total_cmp(&d(b.1))
+                    })
+                    .map_or(0, |(k, _)| k);
+                assert!(k <= cut, "field {i}: obstacle at path tick {k} of {}", path.len());
+            }
+        }
     }
 
     #[test]
@@ -269,6 +444,7 @@ mod tests {
             spread: 3.0,
             modes: vec![SafetyMode::Filter],
             threads: 0,
+            clear_tail: 0.0,
         };
         let r = run_sweep(&cfg, &|_, _| {});
         assert_eq!(r.modes[0].violations, 0, "{}", r.table());
