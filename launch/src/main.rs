@@ -357,19 +357,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 set_all.push("noise.enabled=true".to_string());
             }
             set_all.extend(set.iter().cloned());
-            let base = match wedge {
-                None => Scenario::load(&scenario, &set_all).map_err(BadInput::from)?,
-                Some(n) => {
-                    if n == 0 || n > shared::scenario::MAX_FOLLOWERS {
-                        return Err(BadInput(format!(
-                            "--wedge {n}: need 1 to {} followers",
-                            shared::scenario::MAX_FOLLOWERS
-                        ))
-                        .into());
-                    }
-                    Scenario::load(&scenario, &set_all).and_then(|s| s.with_wedge(n)).map_err(BadInput::from)?
-                }
-            };
+            // `with_wedge` validates like a file: 0 or too many followers are refused there.
+            let base = Scenario::load(&scenario, &set_all)
+                .and_then(|s| match wedge {
+                    Some(n) => s.with_wedge(n),
+                    None => Ok(s),
+                })
+                .map_err(BadInput::from)?;
             if !(clear_tail.is_finite() && clear_tail >= 0.0 && clear_tail < base.duration) {
                 return Err(BadInput(format!(
                     "--clear-tail {clear_tail}: must be >= 0 s and shorter than the run ({} s)",
@@ -495,7 +489,7 @@ fn worst_field_figure(
     if !quiet {
         println!(
             "worst field {field} ({}: deviation {:.3} m after {} s): {} (run in {})",
-            serde_json::to_value(mode.mode).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default(),
+            mode.mode.as_str(),
             mode.worst_deviation_after_5s,
             shared::sweep::JUDGED_FROM,
             path.display(),

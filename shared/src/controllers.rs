@@ -5,7 +5,7 @@ use crate::control::{Correction, gain_control};
 use crate::ekf::Ekf;
 use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
-use crate::reference::{Reference, follower_reference, slot_point, through_points};
+use crate::reference::{Reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
 use crate::safe_slot::{Disc, SlotGuard};
 use crate::safety::{Intervention, SafetyFilter, Surroundings};
@@ -296,11 +296,6 @@ pub struct FollowerOutput {
     pub gain_fallback: bool,
     /// What the safety layer did to the command.
     pub safety: Intervention,
-    /// How far the tracked point was moved from the formation slot, out of an obstacle's or a
-    /// robot's clearance (m; 0 when it was not, and always in `paper` mode).
-    pub slot_shift: f64,
-    /// The weight σ of the large-error tracking law in the command (0: the LQR alone).
-    pub recovery: f64,
 }
 
 /// `filter` mode's additions to a follower: the tracking law from any error
@@ -457,8 +452,6 @@ impl FollowerController {
             slot: prev.map_or(crate::reference::Slot { l: 0.0, phi: 0.0 }, |p| p.slot),
             gain_fallback: false,
             safety,
-            slot_shift: 0.0,
-            recovery: 0.0,
         };
         self.last_out = Some(out);
         out
@@ -487,26 +480,20 @@ impl FollowerController {
         let s2 = s1.advanced(self.filter_omega, t);
         let l0 = self.leader.s;
         let own = self.own.s;
-        let (reference, slot_shift) = match &mut self.recovery {
-            None if s0 == s1 && s1 == s2 => (follower_reference(&l0, &leader.u, &leader.u_next, &s0.slot(), t), 0.0),
-            None => {
-                let l1 = step(&l0, &leader.u, t);
-                let l2 = step(&l1, &leader.u_next, t);
-                let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
-                (through_points(p[0], p[1], p[2], t), 0.0)
-            }
-            Some(rec) => {
-                let l1 = step(&l0, &leader.u, t);
-                let l2 = step(&l1, &leader.u_next, t);
-                let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
-                let q = rec.guard(p, &own, scan, t);
-                (through_points(q[0], q[1], q[2], t), (q[0] - p[0]).norm())
-            }
+        // The slot points at k, k+1, k+2 (with a constant shape these are SPEC §1's
+        // `follower_reference`, operation for operation).
+        let l1 = step(&l0, &leader.u, t);
+        let l2 = step(&l1, &leader.u_next, t);
+        let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
+        let q = match &mut self.recovery {
+            Some(rec) => rec.guard(p, &own, scan, t),
+            None => p,
         };
+        let reference = through_points(q[0], q[1], q[2], t);
         let (u, gain_fallback) = track(&mut self.lqr, &own, &reference, t);
-        let (u, recovery) = match &self.recovery {
-            Some(rec) => rec.blend.mix(&own, &reference, u, &rec.gains),
-            None => (u, 0.0),
+        let u = match &self.recovery {
+            Some(rec) => rec.blend.mix(&own, &reference, u, &rec.gains).0,
+            None => u,
         };
         let u = saturate(u, &self.limits);
         let (u, safety) = match &mut self.safety {
@@ -523,8 +510,6 @@ impl FollowerController {
             slot: s0.slot(),
             gain_fallback,
             safety,
-            slot_shift,
-            recovery,
         };
         self.last_out = Some(out);
         out

@@ -466,8 +466,6 @@ impl Ioaa {
                 let from = self.detour.offset(tick);
                 self.detour = Ramp { from, to, start: tick, len };
             }
-            // The cause is whichever obstacle the shift clears (for the DETOUR flag).
-            self.detour_cause = (to != 0.0).then_some(0);
             return;
         }
         if let Some(c) = self.detour_cause {
@@ -498,7 +496,8 @@ impl Ioaa {
         let d = cfg.d_r + cfg.d_s;
         let m = cfg.margin;
         let mut mode = 0u8;
-        let shift = if self.detour_cause.is_some() {
+        let detouring = if cfg.clear_all { self.detour.to != 0.0 } else { self.detour_cause.is_some() };
+        let shift = if detouring {
             mode |= IoaaMode::DETOUR;
             self.detour.to
         } else {

@@ -214,6 +214,16 @@ pub enum SafetyMode {
     Filter,
 }
 
+impl SafetyMode {
+    /// The name scenario files and JSON use: `paper` or `filter`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Filter => "filter",
+        }
+    }
+}
+
 /// `[timing]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -507,18 +517,19 @@ pub const EMBEDDED: &[(&str, &str)] = &[
 pub fn wedge(base: &str, n: usize, heading: f64) -> String {
     let mut t = embedded(base).unwrap_or_default().split("[[followers]]").next().unwrap_or_default().to_string();
     for i in 0..n {
-        let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-        let row = (i / 2 + 1) as f64;
-        let (x, y) = (-1.2 * row, side * row);
-        let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-        t += &format!(
-            "\n[[followers]]\nl = {}\nphi = {phi}\ninitial = [{}, {}, {heading}]\n",
-            x.hypot(y),
-            2.0 - y,
-            2.0 + x
-        );
+        let (x, y, l, phi) = wedge_member(i);
+        t += &format!("\n[[followers]]\nl = {l}\nphi = {phi}\ninitial = [{}, {}, {heading}]\n", 2.0 - y, 2.0 + x);
     }
     t
+}
+
+/// Follower `i` (0-based) of the wedge: its place in the leader's body frame (x forward, y
+/// left; rows 1.2 m apart, 1 m either side, left first) and its slot l, φ.
+fn wedge_member(i: usize) -> (f64, f64, f64, f64) {
+    let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+    let row = (i / 2 + 1) as f64;
+    let (x, y) = (-1.2 * row, side * row);
+    (x, y, x.hypot(y), y.atan2(x).rem_euclid(std::f64::consts::TAU))
 }
 
 impl Scenario {
@@ -528,19 +539,11 @@ impl Scenario {
     pub fn with_wedge(&self, n: usize) -> Result<Self, ScenarioError> {
         let mut s = self.clone();
         let [lx, ly, lth] = s.leader.initial;
+        let (sin, cos) = lth.sin_cos();
         s.followers = (0..n)
             .map(|i| {
-                let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-                let row = (i / 2 + 1) as f64;
-                let (x, y) = (-1.2 * row, side * row);
-                let phi = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-                let (sin, cos) = lth.sin_cos();
-                Follower {
-                    l: x.hypot(y),
-                    phi,
-                    initial: [lx + cos * x - sin * y, ly + sin * x + cos * y, lth],
-                    estimate: None,
-                }
+                let (x, y, l, phi) = wedge_member(i);
+                Follower { l, phi, initial: [lx + cos * x - sin * y, ly + sin * x + cos * y, lth], estimate: None }
             })
             .collect();
         s.name = format!("{} (wedge of {n})", self.name);
@@ -968,6 +971,13 @@ mod tests {
         match Scenario::from_toml(text, "bad.toml", &o) {
             Ok(_) => panic!("accepted: {overrides:?}"),
             Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn safety_mode_names_match_serde() {
+        for m in [SafetyMode::Paper, SafetyMode::Filter] {
+            assert_eq!(serde_json::to_value(m).ok(), Some(serde_json::Value::from(m.as_str())));
         }
     }
 

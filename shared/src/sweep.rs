@@ -307,12 +307,8 @@ impl SweepReport {
             self.d_s
         );
         s += "mode     runs  violations  min obstacle dist  min robot dist  formation RMS mean / max\n";
-        let names: Vec<String> = self
-            .modes
-            .iter()
-            .map(|m| serde_json::to_value(m.mode).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default())
-            .collect();
-        for (m, name) in self.modes.iter().zip(&names) {
+        for m in &self.modes {
+            let name = m.mode.as_str();
             s += &format!(
                 "{name:<8} {:>4}  {:>10}  {:>15.3} m  {:>12.3} m  {:.4} / {:.4} m\n",
                 m.runs,
@@ -326,7 +322,8 @@ impl SweepReport {
         s += &format!(
             "after {JUDGED_FROM} s: mode  not back at end  RMS mean / max        worst deviation  fields > {LEFT_FORMATION} m  median re-form  worst field\n"
         );
-        for (m, name) in self.modes.iter().zip(&names) {
+        for m in &self.modes {
+            let name = m.mode.as_str();
             let reform = m.median_reform_time.map_or("-".to_string(), |t| format!("{t:.2} s"));
             let worst = m.worst_field.map_or("-".to_string(), |f| f.to_string());
             s += &format!(
