@@ -158,6 +158,47 @@ fn leader_loss_stops_the_followers_apart() {
 }
 
 #[test]
+fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back() {
+    let _x = exclusive();
+    let dir = Scratch::new("leader-restart");
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=20",
+        "--set",
+        "supervision.restart=on-failure",
+        "--inject",
+        "kill:leader@4s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(120)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    let f = &s["faults"][0];
+    assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("leader"), Some("kill")), "{s}");
+    for key in ["detected_at", "restarted_at", "back_in_formation_at"] {
+        assert!(f[key].as_f64().is_some(), "{key}: {s}");
+    }
+    // It took up its predecessor's reference where it was: the leader does not jump, and
+    // every robot ends on its slot (the followers, stopped while it was gone, need 6-9 s to
+    // re-form: a follower that stopped mid-turn starts with a heading error of ~2 rad).
+    let r = rows(&out);
+    let mine: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.1 == "leader").collect();
+    for w in mine.windows(2) {
+        let step = (w[1].2[0] - w[0].2[0]).hypot(w[1].2[1] - w[0].2[1]);
+        assert!(step < 0.06, "the leader jumped {step} m at t = {}", w[1].0);
+    }
+    for name in ["leader", "f1", "f2"] {
+        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
+    }
+    assert_clean(&l);
+}
+
+#[test]
 fn stopped_and_continued_follower_comes_back() {
     let _x = exclusive();
     let dir = Scratch::new("stop-cont");
@@ -249,6 +290,11 @@ fn a_restarted_plant_resumes_from_the_flight_log() {
     let f = &s["faults"][0];
     assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("plant"), Some("kill")), "{s}");
     assert!(f["restarted_at"].as_f64().is_some(), "{s}");
+    assert!(f["detected_at"].as_f64().is_some() && f["back_in_formation_at"].as_f64().is_some(), "{s}");
+    // Time goes on from the resumed tick: the run is late by the dead time only (before, the
+    // resumed plant waited k·T for its next tick, and this 10 s run took 14 s and more).
+    let wall = s["timing"]["wall_time_s"].as_f64().unwrap();
+    assert!(wall < 11.5, "the resumed plant froze the run: {wall} s of wall time for 10 s: {s}");
     // The trajectory is continuous across the restart: no robot jumps.
     let r = rows(&out);
     for name in ["leader", "f1", "f2"] {

@@ -107,7 +107,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let mut step = || -> anyhow::Result<()> {
             // Only what fired is acknowledged (a read of a quiet timerfd or listener is a wasted
             // system call); every input is read on every wake-up all the same.
-            if id.has_event_from(&gw) {
+            let watchdog_fired = id.has_event_from(&gw);
+            if watchdog_fired {
                 watchdog.ack();
             }
             if id.has_event_from(&gp) {
@@ -149,7 +150,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let z = Pose::from(m.z[args.slot]);
             if have_l && l.tick == k {
                 // The leader's state of this tick is here: normal control.
-                waiting = None;
+                if waiting.take().is_some() {
+                    watchdog.disarm()?;
+                }
                 if leader_lost {
                     tracing::info!("{name}: the leader is back at tick {k}");
                     leader_lost = false;
@@ -176,16 +179,24 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 return Ok(());
             }
             // No leader state for this tick (yet): is the leader lost?
+            // The watchdog is armed once when the wait for tick k starts (and again each time
+            // it fires while the wait goes on), and disarmed when the leader's state comes: a
+            // follower whose leader is on time never wakes for it.
             let since = match waiting {
-                Some((t, at)) if t == k => at,
+                Some((t, at)) if t == k => {
+                    if watchdog_fired && !leader_lost {
+                        watchdog.fire_at(transport::now_ns() + 10_000_000)?;
+                    }
+                    at
+                }
                 _ => {
                     waiting = Some((k, Instant::now()));
+                    if !leader_lost {
+                        watchdog.fire_at(transport::now_ns() + 10_000_000)?;
+                    }
                     Instant::now()
                 }
             };
-            if !leader_lost {
-                watchdog.fire_at(transport::now_ns() + 10_000_000)?;
-            }
             // Only a leader that was heard from can be lost (a restarted follower waits for it).
             let gap = if have_l { k.saturating_sub(l.tick) } else { 0 };
             let lost = match scenario.timing.mode {

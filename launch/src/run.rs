@@ -244,9 +244,7 @@ impl Supervisor {
         tracing::warn!("t = {t:.2} s: {name} ended ({status})");
         self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
         let n = self.restarts.entry(name.to_string()).or_default();
-        let restart = self.policy.restart == shared::faults::RestartPolicy::OnFailure
-            && name != "leader"
-            && *n < self.policy.max_restarts;
+        let restart = self.policy.restart == shared::faults::RestartPolicy::OnFailure && *n < self.policy.max_restarts;
         if name == "plant" && !restart {
             bail!("the plant ended at t = {t:.2} s ({status}); the run cannot go on without it");
         }
@@ -532,6 +530,12 @@ fn record_run(
                         // The new plant resumes from the last tick in the log.
                         rec.log.flush()?;
                         Ok(("plant", common(&["--resume-from".to_string(), log_path.display().to_string()])))
+                    } else if name == "leader" {
+                        // The new leader replays the log to where its predecessor was.
+                        rec.log.flush()?;
+                        let (bin, mut args) = program(sup, name, true);
+                        args.extend(["--resume-from".to_string(), log_path.display().to_string()]);
+                        Ok((bin, args))
                     } else {
                         Ok(program(sup, name, true))
                     }

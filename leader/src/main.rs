@@ -24,6 +24,12 @@ use std::process::ExitCode;
 struct Args {
     #[command(flatten)]
     run: RunArgs,
+    /// A restarted leader: replay this flight log's ticks through the controller (measurement
+    /// = the logged true pose, the scan from it, the logged applied commands) to take up its
+    /// predecessor's reference progress, corrective-control switch, IOAA state (latched
+    /// obstacles, shape filters, detour) and observer, then go on with the next live tick.
+    #[arg(long, value_name = "LOG")]
+    resume_from: Option<std::path::PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -43,6 +49,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
     announce_ready(&node, Role::Robot(0))?;
 
     let mut ctrl = LeaderController::new(&scenario);
+    let mut lost = vec![false; scenario.followers.len() + 1];
+    let mut last: Option<u64> = None;
+    if let Some(log) = &args.resume_from {
+        last = replay(&mut ctrl, &scenario, log, &mut lost)?;
+        tracing::info!("leader: resuming after tick {last:?} from {}", log.display());
+    }
     let ws = transport::waitset()?;
     let gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
     let gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
@@ -59,8 +71,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut ev = Box::new(LeaderEvents::ZERO);
     let mut readings = Vec::new();
     let mut others = Vec::with_capacity(scenario.followers.len());
-    let mut lost = vec![false; scenario.followers.len() + 1];
-    let mut last: Option<u64> = None;
     let mut failure = None;
     transport::wait_and_process(&ws, |id| {
         let mut step = || -> anyhow::Result<()> {
@@ -86,6 +96,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             for (r, (was, now)) in lost.iter_mut().zip(&m.lost[..m.robots as usize]).enumerate().skip(1) {
                 if *was != (*now != 0) {
                     *was = *now != 0;
+                    ctrl.set_lost(r - 1, *was);
                     let state = if *was { "lost (the plant is braking it)" } else { "back" };
                     tracing::warn!("leader: f{r} is {state} at tick {k}");
                 }
@@ -127,4 +138,45 @@ fn run(args: &Args) -> anyhow::Result<()> {
     })
     .map_err(transport::err("leader loop"))?;
     failure.map_or(Ok(()), Err)
+}
+
+/// Replays the ticks of the flight log at `log` through `ctrl` as the live loop would have fed
+/// them (noise-free, the logged true poses are the measurements; the scan is the sensor's
+/// function of them), and returns the last tick replayed. Lost robots are taken over too.
+fn replay(
+    ctrl: &mut LeaderController,
+    scenario: &shared::scenario::Scenario,
+    log: &std::path::Path,
+    lost: &mut [bool],
+) -> anyhow::Result<Option<u64>> {
+    use anyhow::Context;
+    let contents = shared::flightlog::read_log(log).with_context(|| format!("reading {}", log.display()))?;
+    let obstacles = scenario.obstacle_points();
+    let (mut readings, mut others) = (Vec::new(), Vec::new());
+    let mut applied: Option<shared::model::Command> = None;
+    let mut last = None;
+    for t in contents.ticks() {
+        anyhow::ensure!(
+            t.rows.len() == lost.len(),
+            "{} has {} robots, the scenario {}",
+            log.display(),
+            t.rows.len(),
+            lost.len()
+        );
+        for (r, l) in lost.iter_mut().enumerate().skip(1) {
+            *l = t.lost.contains(&(r as u16));
+            ctrl.set_lost(r - 1, *l);
+        }
+        let z = Pose::from(t.rows[0].truth);
+        shared::sensor::scan(&z, &obstacles, scenario.ioaa.d_l, &mut readings);
+        others.clear();
+        others.extend(t.rows[1..].iter().map(|r| nalgebra::Vector2::new(r.truth[0], r.truth[1])));
+        if let Some(u) = applied {
+            ctrl.set_applied(u);
+        }
+        ctrl.step(t.tick, &z, &readings, &others);
+        applied = Some(shared::model::Command::new(t.rows[0].command[0], t.rows[0].command[1]));
+        last = Some(t.tick);
+    }
+    Ok(last)
 }

@@ -324,14 +324,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let g_watch = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
     watchdog.every(WATCHDOG)?;
     let mut last_scan = Instant::now();
-    lp.started_ns = transport::now_ns();
+    // Tick k is due at started_ns + k·T. A resumed plant (k > 0) goes on from now: its next
+    // tick is one period away, not k periods (which froze the run for as long as it had run).
+    lp.started_ns = transport::now_ns() - lp.k as i64 * lp.period_ns;
     // --latency-histogram: tick k's publish time, the last tick whose latency is recorded.
     let mut latency = args.latency_histogram.as_ref().map(|_| shared::latency::Latency::new());
     let mut published_ns = transport::now_ns();
     let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
     if lp.mode == TimingMode::Realtime {
-        timer.fire_at(lp.started_ns + lp.period_ns)?;
+        timer.fire_at(lp.started_ns + (lp.k as i64 + 1) * lp.period_ns)?;
     }
     let mut failure: Option<anyhow::Error> = None;
     let result = transport::wait_and_process(&ws, |id| {

@@ -5,6 +5,7 @@ use crate::control::{Correction, gain_control};
 use crate::ekf::Ekf;
 use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
+use crate::pacing::{Pacing, PacingParams, formation_error};
 use crate::reference::{Reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
 use crate::safe_slot::{Disc, SlotGuard};
@@ -103,6 +104,18 @@ pub struct LeaderController {
     ioaa: Ioaa,
     times: TimeBase,
     safety: Option<SafetyFilter>,
+    /// `filter` mode: formation feedback ([`crate::pacing`]).
+    pacing: Option<Pacing>,
+    /// `filter` mode: the tracking law from any error ([`crate::tracking`]), as the
+    /// followers': a leader held back by the safety layer far from its reference drives back
+    /// to it instead of circling under the LQR.
+    recovery: Option<(Blend, KanayamaGains)>,
+    /// κ: how far (in ticks of the profile) the reference has come; k while σ = 1.
+    progress: f64,
+    /// Whether the trajectory-constraint switch has happened.
+    switched: bool,
+    /// Followers the plant has lost (left out of the formation error).
+    lost: Vec<bool>,
     out: LeaderOutput,
 }
 
@@ -118,10 +131,11 @@ impl TimeBase {
         let r = 1.0 / period;
         Self { period, rate: ((r - r.round()).abs() < 1e-9).then(|| r.round()) }
     }
-    fn at(&self, k: u64) -> f64 {
+    /// The time of (possibly fractional) tick κ.
+    fn at(&self, k: f64) -> f64 {
         match self.rate {
-            Some(r) => k as f64 / r,
-            None => k as f64 * self.period,
+            Some(r) => k / r,
+            None => k * self.period,
         }
     }
 }
@@ -145,6 +159,13 @@ impl LeaderController {
             ioaa: Ioaa::new(scenario.ioaa_config(), nominal),
             times: TimeBase::new(scenario.period),
             safety: scenario.safety_filter(),
+            pacing: (scenario.safety.mode == SafetyMode::Filter)
+                .then(|| Pacing::new(PacingParams { a_max: scenario.limits.a_max, ..PacingParams::default() })),
+            recovery: (scenario.safety.mode == SafetyMode::Filter)
+                .then(|| (Blend::default(), matching_gains(scenario))),
+            progress: 0.0,
+            switched: false,
+            lost: vec![false; scenario.followers.len()],
             out: LeaderOutput {
                 msg: LeaderMsg {
                     tick: 0,
@@ -164,12 +185,25 @@ impl LeaderController {
         }
     }
 
-    /// The profile in force at tick k (the new one from the switch tick on).
-    fn profile_at(&self, k: u64) -> &Profile {
+    /// The profile in force at progress κ (the new one from the switch tick on).
+    fn profile_at(&self, k: f64) -> &Profile {
         match &self.switch {
-            Some((ks, s)) if k >= *ks => &s.profile,
+            Some((ks, s)) if k >= *ks as f64 => &s.profile,
             _ => &self.profile,
         }
+    }
+
+    /// Marks follower `index` (0-based) as lost by the plant or back: a lost follower does not
+    /// hold the reference back.
+    pub fn set_lost(&mut self, index: usize, lost: bool) {
+        if let Some(l) = self.lost.get_mut(index) {
+            *l = lost;
+        }
+    }
+
+    /// σ, the reference's progress rate in force (1 in `paper` mode).
+    pub fn pace(&self) -> f64 {
+        self.pacing.map_or(1.0, |p| p.rate())
     }
 
     /// The command the plant actually applied since the last tick (it differs from the one this
@@ -194,11 +228,16 @@ impl LeaderController {
             // Ticks were skipped (the process was stopped or late): the reference moves on
             // with time, and the observer starts again from the measurement.
             Some(last) if k > last + 1 => {
-                for j in last + 1..k {
-                    self.base = step(&self.base, &self.profile_at(j).at(self.times.at(j)), t);
+                let sigma = self.pace();
+                for _ in last + 1..k {
+                    let u = self.profile_at(self.progress).at(self.times.at(self.progress)) * sigma;
+                    self.base = step(&self.base, &u, t);
+                    self.progress += sigma;
                 }
                 self.ekf.restart(*z);
             }
+            // The first tick: the reference's time is the run's.
+            None => self.progress = k as f64,
             _ => {
                 if let Some(u) = self.last_u {
                     self.ekf.predict(&u, t);
@@ -208,22 +247,33 @@ impl LeaderController {
         }
         self.last_k = Some(k);
         let est = self.ekf.s;
-        // The plan as the leader knows it now: the profile in force at k, from here on.
-        let plan = *self.profile_at(k);
+        // The plan as the leader knows it now: the profile in force at κ, from here on.
+        let kappa = self.progress;
+        let plan = *self.profile_at(kappa);
         let times = self.times;
+        let sigma = match &mut self.pacing {
+            Some(p) => {
+                let e = formation_error(&est, self.ioaa.slots().iter().map(SlotState::slot), others, &self.lost);
+                p.update(e, plan.v.at(times.at(kappa)), t)
+            }
+            None => 1.0,
+        };
+        // u_r at κ + jσ, the reference's input j ticks on (σ = 1: the profile at k + j).
+        let input = |j: u64| plan.at(times.at(kappa + j as f64 * sigma)) * sigma;
         let mut base = [self.base; 4];
         for j in 1..4 {
-            base[j] = step(&base[j - 1], &plan.at(times.at(k + j as u64 - 1)), t);
+            base[j] = step(&base[j - 1], &input(j as u64 - 1), t);
         }
         let base0 = self.base;
         let horizon =
-            (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(k)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
+            (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(kappa)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
+        // The path ahead (its geometry: at the profile's own speed).
         let events = self.ioaa.step(k, &est, scan, &mut || {
             let mut path = Vec::with_capacity(horizon as usize + 1);
             let mut p = base0;
             path.push(p);
             for j in 0..horizon {
-                p = step(&p, &plan.at(times.at(k + j)), t);
+                p = step(&p, &plan.at(times.at(kappa + j as f64)), t);
                 path.push(p);
             }
             path
@@ -232,7 +282,7 @@ impl LeaderController {
         self.out.events.extend_from_slice(events);
         let offsets: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
         let (reference, next_input) = if offsets.iter().all(|d| *d == 0.0) {
-            (Reference { pose: base[0], input: plan.at(times.at(k)) }, plan.at(times.at(k + 1)))
+            (Reference { pose: base[0], input: input(0) }, input(1))
         } else {
             let p: [Vector2<f64>; 4] = std::array::from_fn(|j| {
                 let (s, c) = base[j].z.sin_cos();
@@ -244,13 +294,18 @@ impl LeaderController {
         // sudden); corrective control (eqs. (17)-(24)) enforces the new constraint.
         let mut r = reference;
         let mut correction = None;
-        let switching = matches!(&self.switch, Some((ks, _)) if *ks == k);
+        let switching = !self.switched && matches!(&self.switch, Some((ks, _)) if kappa >= *ks as f64);
+        self.switched |= switching;
         if switching && offsets.iter().all(|d| *d == 0.0) {
-            r.input = self.profile.at(times.at(k));
+            r.input = self.profile.at(times.at(kappa)) * sigma;
         }
         let (mut u, gain_fallback) = track(&mut self.lqr, &est, &r, t);
+        if let Some((blend, gains)) = &self.recovery {
+            u = blend.mix(&est, &r, u, gains).0;
+        }
         if let (true, Some((_, sw))) = (switching, &self.switch) {
-            if let Ok(c) = sw.constraint.correct(&est, &u, &sw.profile.at(times.at(k)), &self.weights, t) {
+            if let Ok(c) = sw.constraint.correct(&est, &u, &(sw.profile.at(times.at(kappa)) * sigma), &self.weights, t)
+            {
                 u += c.du;
                 correction = Some(c);
             }
@@ -261,6 +316,7 @@ impl LeaderController {
             None => (u, Intervention::None),
         };
         self.base = base[1];
+        self.progress += sigma;
         self.last_u = Some(u);
         let o = &mut self.out;
         o.msg.tick = k;
@@ -308,29 +364,73 @@ struct Recovery {
     discs: Vec<Disc>,
     obstacle_radius: f64,
     speed: f64,
+    path: Vec<Vector2<f64>>,
+    /// The obstacles' discs and the other robots' (radius `robot_radius`) for the route.
+    route_discs: Vec<Disc>,
+    robot_radius: f64,
+}
+
+/// From this distance to the tracked point (m) on, a follower whose straight line to it is
+/// blocked by an obstacle's disc goes the shortest way round ([`crate::route`]).
+const ROUTE_FROM: f64 = 0.5;
+
+/// How far ahead along that way the follower aims (m).
+const ROUTE_LOOKAHEAD: f64 = 0.6;
+
+/// The tracking-law gains matching the LQR gain at the leader's initial speed on a straight
+/// line ([`KanayamaGains::matching`]).
+fn matching_gains(scenario: &Scenario) -> KanayamaGains {
+    let (h, n) = scenario.lqr_weights();
+    let v0 = scenario.leader.profile.v.at(0.0);
+    let r = Pose::zeros();
+    let u = Command::new(v0, 0.0);
+    let t = scenario.period;
+    let k = LqrSolver::new(h, n)
+        .solve(&crate::model::jacobian_state(&r, &u, t), &crate::model::jacobian_input(&r, t))
+        .map_or_else(|_| Matrix2x3::zeros(), |l| l.k);
+    KanayamaGains::matching(&k, v0)
 }
 
 impl Recovery {
     fn new(scenario: &Scenario) -> Self {
-        // The LQR gain at the leader's initial speed on a straight line, for the matching
-        // tracking-law gains.
-        let (h, n) = scenario.lqr_weights();
-        let v0 = scenario.leader.profile.v.at(0.0);
-        let r = Pose::zeros();
-        let u = Command::new(v0, 0.0);
-        let t = scenario.period;
-        let k = LqrSolver::new(h, n)
-            .solve(&crate::model::jacobian_state(&r, &u, t), &crate::model::jacobian_input(&r, t))
-            .map_or_else(|_| Matrix2x3::zeros(), |l| l.k);
         let io = &scenario.ioaa;
         Self {
-            gains: KanayamaGains::matching(&k, v0),
+            gains: matching_gains(scenario),
             blend: Blend::default(),
             guard: SlotGuard::new(),
             discs: Vec::new(),
             obstacle_radius: io.d_r + io.d_s + io.margin,
             speed: scenario.limits.v_max,
+            path: Vec::new(),
+            route_discs: Vec::new(),
+            robot_radius: io.d_s + io.margin + scenario.noise_margin(),
         }
+    }
+
+    /// The command: the blend of [`crate::tracking`], or, when the straight line to the tracked
+    /// point is blocked by an obstacle's disc (from [`ROUTE_FROM`] on), pursuit along the
+    /// shortest way round ([`crate::route`], on the discs of the last [`Self::guard`] and the
+    /// other robots' discs of radius d_s + margin: a follower whose slot is on the far side of
+    /// the leader goes round it instead of stopping face to face with it).
+    fn command(&mut self, own: &Pose, reference: &Reference, u_lqr: Command, others: &[Vector2<f64>]) -> Command {
+        let goal = reference.pose.xy();
+        let from = own.xy();
+        let reach = (goal - from).norm() + self.robot_radius;
+        self.route_discs.clear();
+        self.route_discs.extend_from_slice(&self.discs);
+        self.route_discs.extend(
+            others
+                .iter()
+                .filter(|c| (*c - from).norm() < reach)
+                .map(|c| Disc { centre: *c, radius: self.robot_radius }),
+        );
+        if (goal - from).norm() > ROUTE_FROM && !crate::route::clear(from, goal, &self.route_discs) {
+            if let Some(len) = crate::route::shortest(from, goal, &self.route_discs, &mut self.path) {
+                let w = along(&self.path, ROUTE_LOOKAHEAD);
+                return crate::tracking::pursue_via(own, w, len, reference.input.x, &self.gains);
+            }
+        }
+        self.blend.mix(own, reference, u_lqr, &self.gains).0
     }
 
     /// The tracked points for the slot points `p` (k, k+1, k+2), out of every obstacle seen in
@@ -346,6 +446,23 @@ impl Recovery {
 
         self.guard.guard(p, &self.discs, self.speed, t)
     }
+}
+
+/// The point `d` (m) along the polyline `path` from its start, or its first vertex after the
+/// start if that is farther (the aim does not cut the corner of a disc), or its end.
+fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
+    let mut left = d;
+    for (i, w) in path.windows(2).enumerate() {
+        let seg = (w[1] - w[0]).norm();
+        if i == 0 && seg >= d {
+            return w[1];
+        }
+        if seg >= left {
+            return w[0] + (w[1] - w[0]) * (left / seg.max(1e-12));
+        }
+        left -= seg;
+    }
+    path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
 /// A follower: observers of itself and of the leader (eqs. (3)-(7)), the feasible reference
@@ -491,8 +608,8 @@ impl FollowerController {
         };
         let reference = through_points(q[0], q[1], q[2], t);
         let (u, gain_fallback) = track(&mut self.lqr, &own, &reference, t);
-        let u = match &self.recovery {
-            Some(rec) => rec.blend.mix(&own, &reference, u, &rec.gains).0,
+        let u = match &mut self.recovery {
+            Some(rec) => rec.command(&own, &reference, u, others),
             None => u,
         };
         let u = saturate(u, &self.limits);
@@ -513,5 +630,77 @@ impl FollowerController {
         };
         self.last_out = Some(out);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference::slot_point;
+
+    /// The leader of paper-part1 in `mode`, stepped `ticks` ticks on its own reference with the
+    /// followers at `followers(k, leader pose)`; returns it and the path of its reference.
+    fn drive(
+        mode: &str,
+        ticks: u64,
+        followers: impl Fn(u64, &Pose, &[SlotState]) -> Vec<Vector2<f64>>,
+    ) -> (LeaderController, Vec<Vector2<f64>>) {
+        let s = Scenario::load("paper-part1", &[format!("safety.mode={mode}")]).unwrap_or_else(|e| panic!("{e}"));
+        let mut ctrl = LeaderController::new(&s);
+        let mut pose = s.leader_initial();
+        let mut refs = Vec::new();
+        for k in 0..ticks {
+            let others = followers(k, &pose, ctrl.ioaa().slots());
+            let out = ctrl.step(k, &pose, &[], &others);
+            refs.push(out.reference);
+            pose = step(&pose, &out.msg.u, s.period);
+        }
+        (ctrl, refs)
+    }
+
+    #[test]
+    fn the_reference_waits_for_a_follower_left_behind_and_not_in_paper_mode() {
+        // Both followers on their slots until 5 s, then f2 stands still where it is.
+        let on_slots = |k: u64, leader: &Pose, slots: &[SlotState], hold: bool| -> Vec<Vector2<f64>> {
+            let _ = k;
+            slots
+                .iter()
+                .map(|s| slot_point(leader, &s.slot()))
+                .enumerate()
+                .map(|(i, p)| if hold && i == 1 { Vector2::new(2.3, 5.0) } else { p })
+                .collect()
+        };
+        let (formed, a) = drive("filter", 1000, |k, l, s| on_slots(k, l, s, false));
+        assert_eq!(formed.pace(), 1.0);
+        let (paper, b) = drive("paper", 1000, |k, l, s| on_slots(k, l, s, false));
+        assert_eq!(paper.pace(), 1.0);
+        // Formed: σ stays 1 and the reference is the paper's, bit for bit.
+        assert_eq!(a, b);
+        let (held, c) = drive("filter", 1000, |k, l, s| on_slots(k, l, s, k >= 500));
+        assert!((held.pace() - PacingParams::default().min_rate).abs() < 1e-12, "{}", held.pace());
+        assert_eq!(a[..500], c[..500]);
+        // From then on the reference covers a third of the way or less.
+        let len = |r: &[Vector2<f64>]| r.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
+        assert!(len(&c[500..]) < 0.5 * len(&a[500..]), "{} against {}", len(&c[500..]), len(&a[500..]));
+        // A lost follower does not hold it back.
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let mut ctrl = LeaderController::new(&s);
+        ctrl.set_lost(1, true);
+        let mut pose = s.leader_initial();
+        for k in 0..1000 {
+            let others = on_slots(k, &pose, ctrl.ioaa().slots(), k >= 500);
+            let u = ctrl.step(k, &pose, &[], &others).msg.u;
+            pose = step(&pose, &u, s.period);
+        }
+        assert_eq!(ctrl.pace(), 1.0);
+    }
+
+    #[test]
+    fn route_aim_is_the_first_corner_or_a_point_along_the_way() {
+        let p = [Vector2::new(0.0, 0.0), Vector2::new(2.0, 0.0), Vector2::new(2.0, 2.0)];
+        assert_eq!(along(&p, 0.6), Vector2::new(2.0, 0.0));
+        let q = [Vector2::new(0.0, 0.0), Vector2::new(0.2, 0.0), Vector2::new(0.2, 2.0)];
+        assert!((along(&q, 0.6) - Vector2::new(0.2, 0.4)).norm() < 1e-12);
+        assert_eq!(along(&q, 10.0), Vector2::new(0.2, 2.0));
     }
 }

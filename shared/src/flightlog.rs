@@ -207,7 +207,17 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
                         open.restarted_at = Some(f.at);
                     }
                 }
-                "exit" if out.iter().any(|o| o.robot == f.robot && o.restarted_at.is_none()) => {}
+                "exit" if out.iter().any(|o| o.robot == f.robot && o.restarted_at.is_none()) => {
+                    // A process that drives no robot (the plant, the sensor) is detected when
+                    // the launcher sees it gone; a robot's when the plant counts it lost.
+                    if !names.contains(&f.robot) {
+                        if let Some(open) =
+                            out.iter_mut().rev().find(|o| o.robot == f.robot && o.restarted_at.is_none())
+                        {
+                            open.detected_at.get_or_insert(f.at);
+                        }
+                    }
+                }
                 _ => out.push(FaultSummary {
                     robot: f.robot.clone(),
                     kind: f.kind.clone(),
@@ -220,7 +230,22 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
         }
     }
     for o in &mut out {
-        let Some(idx) = names.iter().position(|n| *n == o.robot) else { continue };
+        let Some(idx) = names.iter().position(|n| *n == o.robot) else {
+            // Not a robot: back in formation when, after its restart, every follower is.
+            if let Some(back) = o.restarted_at {
+                o.back_in_formation_at = contents
+                    .ticks()
+                    .filter(|t| t.t >= back)
+                    .find(|t| {
+                        t.rows.iter().skip(1).all(|row| {
+                            (row.truth[0] - row.desired[0]).hypot(row.truth[1] - row.desired[1])
+                                < crate::record::SETTLE_THRESHOLD
+                        })
+                    })
+                    .map(|t| t.t);
+            }
+            continue;
+        };
         for t in contents.ticks() {
             if t.t < o.at {
                 continue;

@@ -25,6 +25,8 @@
 //! - [`safety`]: the safety layer that guarantees d_s (SPEC §6).
 //! - [`tracking`]: `filter` mode's tracking law from any error, blended with the LQR.
 //! - [`safe_slot`]: `filter` mode's slots moved out of obstacle and robot clearance.
+//! - [`route`]: `filter` mode's shortest way round obstacles to a follower's slot.
+//! - [`pacing`]: `filter` mode's formation feedback: the leader's reference waits for followers.
 //! - [`codec`]: the one module that knows bincode.
 //! - [`flightlog`]: the flight log of multi-process runs.
 //! - [`messages`]: the `#[repr(C)]` payloads that cross processes.
@@ -44,12 +46,14 @@ pub mod ioaa;
 pub mod latency;
 pub mod messages;
 pub mod model;
+pub mod pacing;
 pub mod plant;
 pub mod process;
 pub mod record;
 pub mod reference;
 pub mod remote;
 pub mod riccati;
+pub mod route;
 pub mod safe_slot;
 pub mod safety;
 pub mod scenario;

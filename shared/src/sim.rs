@@ -207,6 +207,28 @@ mod tests {
     }
 
     #[test]
+    fn follower_goes_round_a_pair_of_obstacles_too_close_to_pass_between() {
+        // A random field (sweep seed 7, field 12): f2's slot lay beyond two obstacles 1.15 m
+        // apart; it drove into the gap and the safety layer held it there, still 4.3 m from
+        // its slot at the end (17.8 m at worst). The route round the pair brings it back.
+        let (s, _) = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "obstacles=[{position=[11.585,7.696]},{position=[11.766,10.309]},{position=[11.096,6.649]}]",
+            ],
+        );
+        for (name, r) in &s.robots.0 {
+            for m in &r.min_obstacle_distance {
+                assert!(m.distance >= 0.6, "{name} came {} m close at {} s", m.distance, m.t);
+            }
+            assert!(r.final_deviation < 0.05, "{name}: {r:?}");
+            assert!(r.max_deviation < 5.0, "{name}: {r:?}");
+        }
+        assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);

@@ -44,7 +44,7 @@
 use crate::angle::wrap;
 use crate::model::{Command, Pose};
 use crate::reference::Reference;
-use nalgebra::Matrix2x3;
+use nalgebra::{Matrix2x3, Vector2};
 
 /// Gains of the tracking law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,6 +94,16 @@ pub fn pursuit(s: &Pose, r: &Reference, g: &KanayamaGains) -> Command {
     let rho = dx.hypot(dy);
     let alpha = wrap(dy.atan2(dx) - s.z);
     Command::new((r.input.x.abs() + g.kx * rho) * alpha.cos(), r.input.y + 2.0 * g.ktheta * alpha)
+}
+
+/// Pursuit of a waypoint `w` on the way round obstacles to the reference, `remaining` (m) the
+/// length of that way: heading toward `w` (α = ψ − θ wrapped), v = (v_r + k_x · remaining) cos α,
+/// ω = 2 k_θ α. It is [`pursuit`] with the line of sight replaced by the first leg of the way
+/// ([`crate::route`]), so the speed still grows with how far the robot has to go.
+pub fn pursue_via(s: &Pose, w: Vector2<f64>, remaining: f64, v_r: f64, g: &KanayamaGains) -> Command {
+    let (dx, dy) = (w.x - s.x, w.y - s.y);
+    let alpha = wrap(dy.atan2(dx) - s.z);
+    Command::new((v_r.abs() + g.kx * remaining) * alpha.cos(), 2.0 * g.ktheta * alpha)
 }
 
 /// Where the blend switches from the LQR to the tracking law, and from it to pursuit.

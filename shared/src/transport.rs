@@ -410,6 +410,12 @@ impl Timer {
         Ok(())
     }
 
+    /// Disarms it (a disarmed timer never fires; a pending expiration is dropped).
+    pub fn disarm(&self) -> Result<(), TransportError> {
+        self.fd.unset()?;
+        Ok(())
+    }
+
     /// Fires every `period`, the first time after one period.
     pub fn every(&self, period: Duration) -> Result<(), TransportError> {
         self.fd.set(Expiration::Interval(TimeSpec::from_duration(period)), TimerSetTimeFlags::empty())?;

@@ -1,0 +1,167 @@
+//! Formation feedback (`filter` mode): the leader's reference waits for followers that fall
+//! behind their slots.
+//!
+//! The paper's leader runs its reference on wall time whatever its followers do. When the
+//! safety layer holds a follower back behind an obstacle, its slot (fixed to the leader) moves
+//! on, and the follower is left metres behind. Formation feedback in the sense of Egerstedt and
+//! Hu ("Formation constrained multi-agent control", IEEE Trans. Robotics and Automation 17(6),
+//! 2001) and Ren and Beard ("Formation feedback control for multiple spacecraft via virtual
+//! structures", IEE Proc. Control Theory Appl. 151(3), 2004) closes that loop: the reference
+//! moves along its path with a progress rate σ ∈ [σ_min, 1] that falls as the largest
+//! formation error grows. With progress κ (in ticks; κ = k as long as σ = 1),
+//!
+//! κ_{k+1} = κ_k + σ_k,   s_r(κ_{k+1}) = f(s_r(κ_k), σ_k · u_r(κ_k T))  (eq. (1)),
+//!
+//! so the reference keeps the path of the paper's profile (v and ω scaled together keep the
+//! curvature) and slows down along it. σ follows its target
+//!
+//! σ* = 1                                    for e ≤ e₀,
+//! σ* = 1 − (1 − σ_min) · smoothstep((e − e₀)/(e₁ − e₀))   for e₀ < e < e₁,
+//! σ* = σ_min                                for e ≥ e₁,
+//!
+//! with e the largest distance of a follower (not lost) from its slot, at a rate bounded so the
+//! reference's acceleration |v_r| · |Δσ| / T stays within `[limits] a_max`. The dead zone e₀ is
+//! above the noise and the normal tracking error, so a formed formation never slows: with no
+//! obstacle and followers on their slots, σ = 1 exactly and the run is the paper's. σ_min > 0:
+//! a follower that is stuck does not stop the mission.
+
+use crate::model::Pose;
+use crate::reference::{Slot, slot_point};
+use nalgebra::Vector2;
+
+/// The pacing law's parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PacingParams {
+    /// e₀: formation errors up to this do not slow the reference (m).
+    pub dead_zone: f64,
+    /// e₁: from this error on the reference moves at `min_rate` (m).
+    pub full: f64,
+    /// σ_min.
+    pub min_rate: f64,
+    /// Bound on the reference's acceleration from a change of σ (m/s²).
+    pub a_max: f64,
+}
+
+impl Default for PacingParams {
+    fn default() -> Self {
+        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.3, a_max: 2.0 }
+    }
+}
+
+/// σ* for the largest formation error `e`.
+pub fn target_rate(p: &PacingParams, e: f64) -> f64 {
+    if e <= p.dead_zone {
+        return 1.0;
+    }
+    if e >= p.full {
+        return p.min_rate;
+    }
+    let x = (e - p.dead_zone) / (p.full - p.dead_zone);
+    let smooth = x * x * (3.0 - 2.0 * x);
+    1.0 - (1.0 - p.min_rate) * smooth
+}
+
+/// The largest distance of a follower from its slot, over the followers not marked `lost`:
+/// follower i at `positions[i]`, its slot `slots[i]` about the leader pose `leader`.
+pub fn formation_error(
+    leader: &Pose,
+    slots: impl IntoIterator<Item = Slot>,
+    positions: &[Vector2<f64>],
+    lost: &[bool],
+) -> f64 {
+    slots
+        .into_iter()
+        .zip(positions)
+        .enumerate()
+        .filter(|(i, _)| !lost.get(*i).copied().unwrap_or(false))
+        .map(|(_, (s, p))| (p - slot_point(leader, &s)).norm())
+        .fold(0.0, f64::max)
+}
+
+/// The progress rate σ, moved toward its target each tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pacing {
+    params: PacingParams,
+    rate: f64,
+    engaged: bool,
+}
+
+impl Pacing {
+    /// At full rate.
+    pub fn new(params: PacingParams) -> Self {
+        Self { params, rate: 1.0, engaged: false }
+    }
+
+    /// σ in force.
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// Moves σ toward σ*(e) by at most a_max·T/|v_r| (|v_r| the profile's speed, at least
+    /// 0.1 m/s), and returns it. Pacing engages only once the formation has formed (e ≤ e₀
+    /// at some tick): the start-up transient from the initial poses is the paper's. (Catching
+    /// up the lost time afterwards, σ up to 1.5 while formed, was tried: more fields not
+    /// re-formed at the end, 18 against 14 of 200.)
+    pub fn update(&mut self, e: f64, speed: f64, period: f64) -> f64 {
+        if !self.engaged {
+            self.engaged = e <= self.params.dead_zone;
+            return self.rate;
+        }
+        let target = target_rate(&self.params, e);
+        let step = self.params.a_max * period / speed.abs().max(0.1);
+        self.rate += (target - self.rate).clamp(-step, step);
+        self.rate
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn full_rate_inside_the_dead_zone_and_floor_beyond() {
+        let p = PacingParams::default();
+        assert_eq!(target_rate(&p, 0.0), 1.0);
+        assert_eq!(target_rate(&p, p.dead_zone), 1.0);
+        assert_eq!(target_rate(&p, p.full), p.min_rate);
+        assert_eq!(target_rate(&p, 10.0), p.min_rate);
+        // Monotone and continuous in between.
+        let mut last = 1.0;
+        for i in 1..=100 {
+            let e = p.dead_zone + (p.full - p.dead_zone) * f64::from(i) / 100.0;
+            let r = target_rate(&p, e);
+            assert!(r <= last && last - r < 0.03, "σ*({e}) = {r} after {last}");
+            last = r;
+        }
+    }
+
+    #[test]
+    fn rate_changes_within_the_acceleration_bound() {
+        let mut pace = Pacing::new(PacingParams::default());
+        let (v, t) = (1.0, 0.01);
+        // Not engaged before the formation has formed.
+        assert_eq!(pace.update(5.0, v, t), 1.0);
+        pace.update(0.0, v, t);
+        let mut last = pace.rate();
+        for _ in 0..200 {
+            let r = pace.update(5.0, v, t);
+            assert!((last - r) * v / t <= 2.0 + 1e-9);
+            last = r;
+        }
+        assert!((pace.rate() - PacingParams::default().min_rate).abs() < 1e-12);
+        for _ in 0..200 {
+            pace.update(0.0, v, t);
+        }
+        assert_eq!(pace.rate(), 1.0);
+    }
+
+    #[test]
+    fn error_is_the_worst_follower_not_lost() {
+        let leader = Pose::new(0.0, 0.0, 0.0);
+        let slots = [Slot { l: 1.0, phi: std::f64::consts::PI }, Slot { l: 1.0, phi: std::f64::consts::FRAC_PI_2 }];
+        // f1 on its slot (−1, 0); f2 2 m from its slot (0, 1).
+        let pos = [Vector2::new(-1.0, 0.0), Vector2::new(0.0, 3.0)];
+        assert!((formation_error(&leader, slots, &pos, &[false, false]) - 2.0).abs() < 1e-12);
+        assert!(formation_error(&leader, slots, &pos, &[false, true]) < 1e-12);
+    }
+}

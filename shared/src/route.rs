@@ -1,0 +1,171 @@
+//! A way round obstacles to the tracked slot (`filter` mode).
+//!
+//! The tracking law ([`crate::tracking`]) and the safety layer are local: a follower whose
+//! slot lies beyond a pair of obstacles closer together than the clearance drives into the gap
+//! and is held there by the safety layer for good (a local minimum of every potential-like law:
+//! seen in random fields, a follower standing still 4 m from its slot for 25 s). This module
+//! finds the shortest way round, in the plane with the obstacles' discs removed, by the
+//! visibility-graph method (Lozano-Pérez and Wesley, "An algorithm for planning collision-free
+//! paths among polyhedral obstacles", CACM 22(10), 1979), with each disc replaced by the regular
+//! polygon of [`SIDES`] vertices circumscribed about it, so a path along the polygon's edges
+//! keeps out of the disc: vertices at radius R / cos(π/SIDES) (times 1.01).
+//!
+//! Vertices inside another disc are dropped; an edge is kept when the segment misses every
+//! disc. The start may itself be inside a disc (the safety layer lets a robot come to d_s,
+//! closer than the planning radius): its edges ignore the discs it is in, which lets it leave
+//! them. Dijkstra on the dense graph; for a handful of discs (what the sensor sees within d_l)
+//! this is tens of microseconds, and it runs only while the straight line is blocked.
+
+use crate::safe_slot::Disc;
+use nalgebra::Vector2;
+
+/// Vertices of the polygon that stands in for each disc.
+pub const SIDES: usize = 16;
+
+/// Whether the segment a→b passes closer than its radius to the centre of `d`.
+pub fn segment_hits(a: Vector2<f64>, b: Vector2<f64>, d: &Disc) -> bool {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let s = if len2 > 0.0 { ((d.centre - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (a + ab * s - d.centre).norm() < d.radius
+}
+
+fn inside(p: Vector2<f64>, d: &Disc) -> bool {
+    (p - d.centre).norm() < d.radius
+}
+
+/// Whether the straight line from `a` to `b` is clear of every disc (discs that contain `a`
+/// do not count: a robot may leave the disc it is in).
+pub fn clear(a: Vector2<f64>, b: Vector2<f64>, discs: &[Disc]) -> bool {
+    discs.iter().all(|d| inside(a, d) || !segment_hits(a, b, d))
+}
+
+/// A shortest path from `start` to `goal` round the discs, written into `path` (start
+/// first, goal last); its length, or `None` when the discs close the goal off.
+pub fn shortest(start: Vector2<f64>, goal: Vector2<f64>, discs: &[Disc], path: &mut Vec<Vector2<f64>>) -> Option<f64> {
+    path.clear();
+    if clear(start, goal, discs) {
+        path.extend([start, goal]);
+        return Some((goal - start).norm());
+    }
+    // Nodes: 0 = start, 1 = goal, then the polygon vertices outside every disc.
+    let mut nodes = vec![start, goal];
+    let scale = 1.01 / (std::f64::consts::PI / SIDES as f64).cos();
+    for d in discs {
+        for j in 0..SIDES {
+            let a = std::f64::consts::TAU * j as f64 / SIDES as f64;
+            let v = d.centre + d.radius * scale * Vector2::new(a.cos(), a.sin());
+            if !discs.iter().any(|e| inside(v, e)) {
+                nodes.push(v);
+            }
+        }
+    }
+    let n = nodes.len();
+    let edge = |i: usize, j: usize| -> bool {
+        let (a, b) = (nodes[i], nodes[j]);
+        discs.iter().all(|d| {
+            // The start's edges may leave the discs it is in; the goal's may enter the discs
+            // it is in (a tracked point still catching up with its pushed-out slot).
+            ((i == 0 || j == 0) && inside(start, d))
+                || ((i == 1 || j == 1) && inside(goal, d))
+                || !segment_hits(a, b, d)
+        })
+    };
+    let mut dist = vec![f64::INFINITY; n];
+    let mut prev = vec![usize::MAX; n];
+    let mut done = vec![false; n];
+    dist[0] = 0.0;
+    loop {
+        let u = (0..n).filter(|i| !done[*i] && dist[*i].is_finite()).min_by(|a, b| dist[*a].total_cmp(&dist[*b]))?;
+        if u == 1 {
+            break;
+        }
+        done[u] = true;
+        for v in 0..n {
+            if done[v] || v == u {
+                continue;
+            }
+            let w = dist[u] + (nodes[v] - nodes[u]).norm();
+            if w < dist[v] && edge(u, v) {
+                dist[v] = w;
+                prev[v] = u;
+            }
+        }
+    }
+    let mut i = 1;
+    while i != usize::MAX {
+        path.push(nodes[i]);
+        i = prev[i];
+    }
+    path.reverse();
+    Some(dist[1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn disc(x: f64, y: f64, r: f64) -> Disc {
+        Disc { centre: Vector2::new(x, y), radius: r }
+    }
+
+    fn path_is_clear(path: &[Vector2<f64>], discs: &[Disc]) -> bool {
+        path.windows(2).all(|w| discs.iter().all(|d| !segment_hits(w[0], w[1], d)))
+    }
+
+    #[test]
+    fn straight_when_nothing_is_in_the_way() {
+        let mut p = Vec::new();
+        let l = shortest(Vector2::zeros(), Vector2::new(3.0, 4.0), &[disc(10.0, 0.0, 1.0)], &mut p).unwrap();
+        assert!((l - 5.0).abs() < 1e-12);
+        assert_eq!(p.len(), 2);
+    }
+
+    #[test]
+    fn round_one_disc_close_to_the_true_shortest_length() {
+        // From (−3, 0) to (3, 0) round the unit disc at the origin: two tangents of length
+        // √8 and the arc between the tangent points (2·(π/2 − acos(1/3))).
+        let d = [disc(0.0, 0.0, 1.0)];
+        let mut p = Vec::new();
+        let l = shortest(Vector2::new(-3.0, 0.0), Vector2::new(3.0, 0.0), &d, &mut p).unwrap();
+        let exact = 2.0 * 8f64.sqrt() + 2.0 * (std::f64::consts::FRAC_PI_2 - (1.0f64 / 3.0).acos());
+        assert!(l >= exact - 1e-9 && l < exact * 1.03, "{l} against {exact}");
+        assert!(path_is_clear(&p, &d));
+    }
+
+    #[test]
+    fn round_a_pair_too_close_to_pass_between() {
+        // The random field that trapped a follower: two discs of radius 0.9 whose centres are
+        // 1.15 m apart, the robot on one side of the gap, the goal on the other.
+        let d = [disc(11.585, 7.696, 0.9), disc(11.096, 6.649, 0.9)];
+        let (s, g) = (Vector2::new(10.44, 7.57), Vector2::new(12.6, 7.0));
+        let mut p = Vec::new();
+        let l = shortest(s, g, &d, &mut p).unwrap();
+        assert!(p.len() > 2 && l > (g - s).norm());
+        assert!(path_is_clear(&p, &d));
+        // It does not go through the gap: no path point between the centres.
+        let mid = (d[0].centre + d[1].centre) / 2.0;
+        assert!(p.iter().all(|q| (q - mid).norm() > 0.5));
+    }
+
+    #[test]
+    fn a_start_inside_a_disc_may_leave_it() {
+        let d = [disc(0.0, 0.0, 1.0), disc(0.0, 3.0, 1.0)];
+        let mut p = Vec::new();
+        assert!(shortest(Vector2::new(0.0, 0.8), Vector2::new(0.0, 6.0), &d, &mut p).is_some());
+        assert_eq!(p[0], Vector2::new(0.0, 0.8));
+    }
+
+    #[test]
+    fn none_when_the_goal_is_walled_in() {
+        // A ring of overlapping discs round the goal.
+        let ring: Vec<Disc> = (0..12)
+            .map(|j| {
+                let a = std::f64::consts::TAU * f64::from(j) / 12.0;
+                disc(3.0 * a.cos(), 3.0 * a.sin(), 1.0)
+            })
+            .collect();
+        let mut p = Vec::new();
+        assert!(shortest(Vector2::new(10.0, 0.0), Vector2::zeros(), &ring, &mut p).is_none());
+    }
+}
