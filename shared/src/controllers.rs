@@ -448,6 +448,22 @@ impl Recovery {
     }
 }
 
+/// Difference (m/s, rad/s) between u_l,k and u_l,k+1 up to which a follower's reference uses
+/// the plan ([`off_plan`]). (0.03 and 0.05 were tried: no better on 400 fields.)
+const OFF_PLAN: f64 = 0.1;
+
+/// The leader's input for the second slot step in `filter` mode: its plan u_l,k+1 while the
+/// applied u_l,k is within 0.1 (m/s, rad/s) of it (the nominal case, bit for bit), u_l,k from
+/// 0.2 on, blended (smoothstep) between.
+fn off_plan(u: &Command, u_next: &Command) -> Command {
+    let d = (u - u_next).abs().max();
+    if d <= OFF_PLAN {
+        return *u_next;
+    }
+    let x = ((d - OFF_PLAN) / OFF_PLAN).min(1.0);
+    u_next + (u - u_next) * (x * x * (3.0 - 2.0 * x))
+}
+
 /// The point `d` (m) along the polyline `path` from its start, or its first vertex after the
 /// start if that is farther (the aim does not cut the corner of a disc), or its end.
 fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
@@ -600,7 +616,17 @@ impl FollowerController {
         // The slot points at k, k+1, k+2 (with a constant shape these are SPEC §1's
         // `follower_reference`, operation for operation).
         let l1 = step(&l0, &leader.u, t);
-        let l2 = step(&l1, &leader.u_next, t);
+        // The planned u_l,k+1 is the reference's input, u_l,k the applied command. Where they
+        // differ by much (a leader correcting an error, or deflected by the safety layer) the
+        // kink between the two slot steps is a reference turn rate of 20+ rad/s that spun the
+        // follower round at omega_max (seen after a leader restart: ω_r = 24 rad/s from
+        // u = (1.04, 1.26) against u_next = (0.98, 0.95)): `filter` mode then extrapolates
+        // with u_l,k ([`off_plan`]).
+        let next = match &self.recovery {
+            Some(_) => off_plan(&leader.u, &leader.u_next),
+            None => leader.u_next,
+        };
+        let l2 = step(&l1, &next, t);
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
         let q = match &mut self.recovery {
             Some(rec) => rec.guard(p, &own, scan, t),
