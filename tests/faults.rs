@@ -137,6 +137,47 @@ fn twenty_kills_leave_no_crashed_survivor_and_no_shared_memory() {
 }
 
 #[test]
+fn a_fault_storm_over_every_process_kind_keeps_every_tick_and_leaves_nothing() {
+    // `kill:random` draws any process: plant, sensor, leader or a follower. A shortened storm
+    // (the is 60 s with a kill every 0.5 s): 15 s, a kill every 0.7 s, restarts on.
+    let _x = exclusive();
+    let dir = Scratch::new("storm");
+    let out = dir.path().join("run");
+    let args = [
+        "paper-part1",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=15",
+        "--set",
+        "supervision.restart=on-failure",
+        "--set",
+        "supervision.max_restarts=100",
+        "--set",
+        "supervision.backoff_ms=0",
+        "--inject",
+        "kill:random@every:0.7s",
+    ];
+    let mut l = Launch::start(&args, &out);
+    let o = l.wait(Duration::from_secs(180)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&out);
+    let faults = s["faults"].as_array().unwrap();
+    assert!(faults.len() >= 20, "{s}");
+    // Only the injected kills, and every one was restarted.
+    assert!(faults.iter().all(|f| f["kind"] == "kill" && f["restarted_at"].is_number()), "{s}");
+    assert_eq!(s["timing"]["ticks"], 1501, "every tick recorded through the storm: {s}");
+    // The flight log reads back end to end.
+    let e = dir.path().join("e");
+    let x = crate::util::formation(&["export", out.join("flight.log").to_str().unwrap(), "--csv", e.to_str().unwrap()]);
+    assert!(x.status.success(), "{}", text(&x));
+    let rows = std::fs::read_to_string(e.join("trajectory.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows, 3 * 1501);
+    assert_clean(&l);
+}
+
+#[test]
 fn leader_loss_stops_the_followers_apart() {
     let _x = exclusive();
     let dir = Scratch::new("leader-loss");

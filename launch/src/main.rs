@@ -56,6 +56,7 @@ enum Command {
         set: Vec<String>,
         /// Inject a fault; repeatable: kill:f1@5s (SIGKILL), stop:leader@3s (SIGSTOP: a hung
         /// process), cont:leader@4s (SIGCONT), kill:random-follower@every:2s,
+        /// kill:random@every:500ms (any process: plant, sensor, leader or a follower),
         /// delay:f2:30ms (a slow controller), kill:plant@10s. Added to the scenario's
         /// `[supervision] inject`; `[supervision] restart = "on-failure"` restarts what died.
         #[arg(long = "inject", value_name = "FAULT")]

@@ -193,6 +193,16 @@ impl Supervisor {
                     let alive: Vec<&String> = self.followers.iter().filter(|n| children.running(n)).collect();
                     if alive.is_empty() { String::new() } else { alive[self.rng.random_range(0..alive.len())].clone() }
                 }
+                FaultTarget::Random => {
+                    let all =
+                        ["plant", "sensor", "leader"].into_iter().chain(self.followers.iter().map(String::as_str));
+                    let alive: Vec<&str> = all.filter(|n| children.running(n)).collect();
+                    if alive.is_empty() {
+                        String::new()
+                    } else {
+                        alive[self.rng.random_range(0..alive.len())].to_string()
+                    }
+                }
             };
             let (sig, kind) = match action {
                 FaultAction::Kill => (Signal::SIGKILL, "kill"),

@@ -24,6 +24,9 @@ pub enum FaultTarget {
     Named(String),
     /// A follower drawn at random (seeded by the scenario's noise seed) each time.
     RandomFollower,
+    /// Any process of the run drawn at random each time: the plant, the sensor, the leader or a
+    /// follower (a fault storm).
+    Random,
 }
 
 /// When.
@@ -82,7 +85,7 @@ impl std::str::FromStr for Fault {
     fn from_str(spec: &str) -> Result<Self, String> {
         let bad = |why: &str| {
             format!(
-                "--inject {spec}: {why} (examples: kill:f1@5s, stop:leader@3s, cont:leader@4s, kill:random-follower@every:2s, delay:f2:30ms, kill:plant@10s)"
+                "--inject {spec}: {why} (examples: kill:f1@5s, stop:leader@3s, cont:leader@4s, kill:random-follower@every:2s, kill:random@every:500ms, delay:f2:30ms, kill:plant@10s)"
             )
         };
         let (action, rest) = spec.split_once(':').ok_or_else(|| bad("expected ACTION:TARGET@TIME"))?;
@@ -101,6 +104,7 @@ impl std::str::FromStr for Fault {
         let (target, when) = rest.split_once('@').ok_or_else(|| bad("expected TARGET@TIME"))?;
         let target = match target {
             "random-follower" => FaultTarget::RandomFollower,
+            "random" => FaultTarget::Random,
             "" => return Err(bad("no target")),
             t => FaultTarget::Named(t.to_string()),
         };
@@ -132,6 +136,7 @@ impl fmt::Display for Fault {
                 let t = match target {
                     FaultTarget::Named(n) => n.as_str(),
                     FaultTarget::RandomFollower => "random-follower",
+                    FaultTarget::Random => "random",
                 };
                 match time {
                     FaultTime::At(s) => write!(f, "{a}:{t}@{s}s"),
@@ -200,6 +205,7 @@ mod tests {
             "stop:leader@3s",
             "cont:leader@4s",
             "kill:random-follower@every:2s",
+            "kill:random@every:0.5s",
             "delay:f2:30ms",
             "kill:plant@10s",
             "lie:f2@5s",
