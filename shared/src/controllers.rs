@@ -364,7 +364,7 @@ struct Recovery {
     discs: Vec<Disc>,
     obstacle_radius: f64,
     speed: f64,
-    path: Vec<Vector2<f64>>,
+    router: crate::route::Router,
     /// The obstacles' discs and the other robots' (radius `robot_radius`) for the route.
     route_discs: Vec<Disc>,
     robot_radius: f64,
@@ -401,7 +401,7 @@ impl Recovery {
             discs: Vec::new(),
             obstacle_radius: io.d_r + io.d_s + io.margin,
             speed: scenario.limits.v_max,
-            path: Vec::new(),
+            router: crate::route::Router::default(),
             route_discs: Vec::new(),
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
         }
@@ -425,8 +425,8 @@ impl Recovery {
                 .map(|c| Disc { centre: *c, radius: self.robot_radius }),
         );
         if (goal - from).norm() > ROUTE_FROM && !crate::route::clear(from, goal, &self.route_discs) {
-            if let Some(len) = crate::route::shortest(from, goal, &self.route_discs, &mut self.path) {
-                let w = along(&self.path, ROUTE_LOOKAHEAD);
+            if let Some(len) = self.router.shortest(from, goal, &self.route_discs) {
+                let w = along(self.router.path(), ROUTE_LOOKAHEAD);
                 return crate::tracking::pursue_via(own, w, len, reference.input.x, &self.gains);
             }
         }
@@ -460,8 +460,7 @@ fn off_plan(u: &Command, u_next: &Command) -> Command {
     if d <= OFF_PLAN {
         return *u_next;
     }
-    let x = ((d - OFF_PLAN) / OFF_PLAN).min(1.0);
-    u_next + (u - u_next) * (x * x * (3.0 - 2.0 * x))
+    u_next + (u - u_next) * crate::tracking::smoothstep((d - OFF_PLAN) / OFF_PLAN)
 }
 
 /// The point `d` (m) along the polyline `path` from its start, or its first vertex after the

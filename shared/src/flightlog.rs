@@ -63,6 +63,13 @@ pub struct RowRecord {
     pub phi: f64,
 }
 
+impl RowRecord {
+    /// |p − p_d|, the formation deviation (as [`Row::deviation`]).
+    pub fn deviation(&self) -> f64 {
+        (self.truth[0] - self.desired[0]).hypot(self.truth[1] - self.desired[1])
+    }
+}
+
 impl From<&Row> for RowRecord {
     fn from(r: &Row) -> Self {
         Self {
@@ -236,12 +243,7 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
                 o.back_in_formation_at = contents
                     .ticks()
                     .filter(|t| t.t >= back)
-                    .find(|t| {
-                        t.rows.iter().skip(1).all(|row| {
-                            (row.truth[0] - row.desired[0]).hypot(row.truth[1] - row.desired[1])
-                                < crate::record::SETTLE_THRESHOLD
-                        })
-                    })
+                    .find(|t| t.rows.iter().skip(1).all(|row| row.deviation() < crate::record::SETTLE_THRESHOLD))
                     .map(|t| t.t);
             }
             continue;
@@ -256,8 +258,7 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
             if let (Some(back), None) = (o.restarted_at, o.back_in_formation_at) {
                 if t.t >= back && !t.lost.contains(&(idx as u16)) {
                     if let Some(row) = t.rows.get(idx) {
-                        let d = (row.truth[0] - row.desired[0]).hypot(row.truth[1] - row.desired[1]);
-                        if d < crate::record::SETTLE_THRESHOLD {
+                        if row.deviation() < crate::record::SETTLE_THRESHOLD {
                             o.back_in_formation_at = Some(t.t);
                         }
                     }

@@ -56,8 +56,7 @@ pub fn target_rate(p: &PacingParams, e: f64) -> f64 {
     if e >= p.full {
         return p.min_rate;
     }
-    let x = (e - p.dead_zone) / (p.full - p.dead_zone);
-    let smooth = x * x * (3.0 - 2.0 * x);
+    let smooth = crate::tracking::smoothstep((e - p.dead_zone) / (p.full - p.dead_zone));
     1.0 - (1.0 - p.min_rate) * smooth
 }
 

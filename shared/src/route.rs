@@ -13,7 +13,7 @@
 //! Vertices inside another disc are dropped; an edge is kept when the segment misses every
 //! disc. The start may itself be inside a disc (the safety layer lets a robot come to d_s,
 //! closer than the planning radius): its edges ignore the discs it is in, which lets it leave
-//! them. Dijkstra on the dense graph; for a handful of discs (what the sensor sees within d_l)
+//! them. Dijkstra on the dense graph ([`Router`], whose buffers are reused); for a handful of discs (what the sensor sees within d_l)
 //! this is tens of microseconds, and it runs only while the straight line is blocked.
 
 use crate::safe_slot::Disc;
@@ -40,65 +40,90 @@ pub fn clear(a: Vector2<f64>, b: Vector2<f64>, discs: &[Disc]) -> bool {
     discs.iter().all(|d| inside(a, d) || !segment_hits(a, b, d))
 }
 
-/// A shortest path from `start` to `goal` round the discs, written into `path` (start
-/// first, goal last); its length, or `None` when the discs close the goal off.
-pub fn shortest(start: Vector2<f64>, goal: Vector2<f64>, discs: &[Disc], path: &mut Vec<Vector2<f64>>) -> Option<f64> {
-    path.clear();
-    if clear(start, goal, discs) {
-        path.extend([start, goal]);
-        return Some((goal - start).norm());
+/// The shortest-way search with its buffers, kept from call to call so the 100 Hz loop does
+/// not allocate once they have grown to the size the discs need.
+#[derive(Debug, Clone, Default)]
+pub struct Router {
+    nodes: Vec<Vector2<f64>>,
+    dist: Vec<f64>,
+    prev: Vec<usize>,
+    done: Vec<bool>,
+    path: Vec<Vector2<f64>>,
+}
+
+impl Router {
+    /// The way found by the last [`Self::shortest`] (start first, goal last).
+    pub fn path(&self) -> &[Vector2<f64>] {
+        &self.path
     }
-    // Nodes: 0 = start, 1 = goal, then the polygon vertices outside every disc.
-    let mut nodes = vec![start, goal];
-    let scale = 1.01 / (std::f64::consts::PI / SIDES as f64).cos();
-    for d in discs {
-        for j in 0..SIDES {
-            let a = std::f64::consts::TAU * j as f64 / SIDES as f64;
-            let v = d.centre + d.radius * scale * Vector2::new(a.cos(), a.sin());
-            if !discs.iter().any(|e| inside(v, e)) {
-                nodes.push(v);
+
+    /// A shortest path from `start` to `goal` round the discs (then [`Self::path`]); its
+    /// length, or `None` when the discs close the goal off.
+    pub fn shortest(&mut self, start: Vector2<f64>, goal: Vector2<f64>, discs: &[Disc]) -> Option<f64> {
+        let Self { nodes, dist, prev, done, path } = self;
+        path.clear();
+        if clear(start, goal, discs) {
+            path.extend([start, goal]);
+            return Some((goal - start).norm());
+        }
+        // Nodes: 0 = start, 1 = goal, then the polygon vertices outside every disc.
+        nodes.clear();
+        nodes.extend([start, goal]);
+        let scale = 1.01 / (std::f64::consts::PI / SIDES as f64).cos();
+        for d in discs {
+            for j in 0..SIDES {
+                let a = std::f64::consts::TAU * j as f64 / SIDES as f64;
+                let v = d.centre + d.radius * scale * Vector2::new(a.cos(), a.sin());
+                if !discs.iter().any(|e| inside(v, e)) {
+                    nodes.push(v);
+                }
             }
         }
-    }
-    let n = nodes.len();
-    let edge = |i: usize, j: usize| -> bool {
-        let (a, b) = (nodes[i], nodes[j]);
-        discs.iter().all(|d| {
-            // The start's edges may leave the discs it is in; the goal's may enter the discs
-            // it is in (a tracked point still catching up with its pushed-out slot).
-            ((i == 0 || j == 0) && inside(start, d))
-                || ((i == 1 || j == 1) && inside(goal, d))
-                || !segment_hits(a, b, d)
-        })
-    };
-    let mut dist = vec![f64::INFINITY; n];
-    let mut prev = vec![usize::MAX; n];
-    let mut done = vec![false; n];
-    dist[0] = 0.0;
-    loop {
-        let u = (0..n).filter(|i| !done[*i] && dist[*i].is_finite()).min_by(|a, b| dist[*a].total_cmp(&dist[*b]))?;
-        if u == 1 {
-            break;
-        }
-        done[u] = true;
-        for v in 0..n {
-            if done[v] || v == u {
-                continue;
+        let n = nodes.len();
+        let nodes = &*nodes;
+        let edge = |i: usize, j: usize| -> bool {
+            let (a, b) = (nodes[i], nodes[j]);
+            discs.iter().all(|d| {
+                // The start's edges may leave the discs it is in; the goal's may enter the discs
+                // it is in (a tracked point still catching up with its pushed-out slot).
+                ((i == 0 || j == 0) && inside(start, d))
+                    || ((i == 1 || j == 1) && inside(goal, d))
+                    || !segment_hits(a, b, d)
+            })
+        };
+        dist.clear();
+        dist.resize(n, f64::INFINITY);
+        prev.clear();
+        prev.resize(n, usize::MAX);
+        done.clear();
+        done.resize(n, false);
+        dist[0] = 0.0;
+        loop {
+            let u =
+                (0..n).filter(|i| !done[*i] && dist[*i].is_finite()).min_by(|a, b| dist[*a].total_cmp(&dist[*b]))?;
+            if u == 1 {
+                break;
             }
-            let w = dist[u] + (nodes[v] - nodes[u]).norm();
-            if w < dist[v] && edge(u, v) {
-                dist[v] = w;
-                prev[v] = u;
+            done[u] = true;
+            for v in 0..n {
+                if done[v] || v == u {
+                    continue;
+                }
+                let w = dist[u] + (nodes[v] - nodes[u]).norm();
+                if w < dist[v] && edge(u, v) {
+                    dist[v] = w;
+                    prev[v] = u;
+                }
             }
         }
+        let mut i = 1;
+        while i != usize::MAX {
+            path.push(nodes[i]);
+            i = prev[i];
+        }
+        path.reverse();
+        Some(dist[1])
     }
-    let mut i = 1;
-    while i != usize::MAX {
-        path.push(nodes[i]);
-        i = prev[i];
-    }
-    path.reverse();
-    Some(dist[1])
 }
 
 #[cfg(test)]
@@ -115,10 +140,10 @@ mod tests {
 
     #[test]
     fn straight_when_nothing_is_in_the_way() {
-        let mut p = Vec::new();
-        let l = shortest(Vector2::zeros(), Vector2::new(3.0, 4.0), &[disc(10.0, 0.0, 1.0)], &mut p).unwrap();
+        let mut r = Router::default();
+        let l = r.shortest(Vector2::zeros(), Vector2::new(3.0, 4.0), &[disc(10.0, 0.0, 1.0)]).unwrap();
         assert!((l - 5.0).abs() < 1e-12);
-        assert_eq!(p.len(), 2);
+        assert_eq!(r.path().len(), 2);
     }
 
     #[test]
@@ -126,11 +151,11 @@ mod tests {
         // From (−3, 0) to (3, 0) round the unit disc at the origin: two tangents of length
         // √8 and the arc between the tangent points (2·(π/2 − acos(1/3))).
         let d = [disc(0.0, 0.0, 1.0)];
-        let mut p = Vec::new();
-        let l = shortest(Vector2::new(-3.0, 0.0), Vector2::new(3.0, 0.0), &d, &mut p).unwrap();
+        let mut r = Router::default();
+        let l = r.shortest(Vector2::new(-3.0, 0.0), Vector2::new(3.0, 0.0), &d).unwrap();
         let exact = 2.0 * 8f64.sqrt() + 2.0 * (std::f64::consts::FRAC_PI_2 - (1.0f64 / 3.0).acos());
         assert!(l >= exact - 1e-9 && l < exact * 1.03, "{l} against {exact}");
-        assert!(path_is_clear(&p, &d));
+        assert!(path_is_clear(r.path(), &d));
     }
 
     #[test]
@@ -139,21 +164,21 @@ mod tests {
         // 1.15 m apart, the robot on one side of the gap, the goal on the other.
         let d = [disc(11.585, 7.696, 0.9), disc(11.096, 6.649, 0.9)];
         let (s, g) = (Vector2::new(10.44, 7.57), Vector2::new(12.6, 7.0));
-        let mut p = Vec::new();
-        let l = shortest(s, g, &d, &mut p).unwrap();
-        assert!(p.len() > 2 && l > (g - s).norm());
-        assert!(path_is_clear(&p, &d));
+        let mut r = Router::default();
+        let l = r.shortest(s, g, &d).unwrap();
+        assert!(r.path().len() > 2 && l > (g - s).norm());
+        assert!(path_is_clear(r.path(), &d));
         // It does not go through the gap: no path point between the centres.
         let mid = (d[0].centre + d[1].centre) / 2.0;
-        assert!(p.iter().all(|q| (q - mid).norm() > 0.5));
+        assert!(r.path().iter().all(|q| (q - mid).norm() > 0.5));
     }
 
     #[test]
     fn a_start_inside_a_disc_may_leave_it() {
         let d = [disc(0.0, 0.0, 1.0), disc(0.0, 3.0, 1.0)];
-        let mut p = Vec::new();
-        assert!(shortest(Vector2::new(0.0, 0.8), Vector2::new(0.0, 6.0), &d, &mut p).is_some());
-        assert_eq!(p[0], Vector2::new(0.0, 0.8));
+        let mut r = Router::default();
+        assert!(r.shortest(Vector2::new(0.0, 0.8), Vector2::new(0.0, 6.0), &d).is_some());
+        assert_eq!(r.path()[0], Vector2::new(0.0, 0.8));
     }
 
     #[test]
@@ -165,7 +190,7 @@ mod tests {
                 disc(3.0 * a.cos(), 3.0 * a.sin(), 1.0)
             })
             .collect();
-        let mut p = Vec::new();
-        assert!(shortest(Vector2::new(10.0, 0.0), Vector2::zeros(), &ring, &mut p).is_none());
+        let mut r = Router::default();
+        assert!(r.shortest(Vector2::new(10.0, 0.0), Vector2::zeros(), &ring).is_none());
     }
 }

@@ -181,6 +181,21 @@ mod tests {
         }
     }
 
+    /// Every robot kept d_s from every obstacle and robot and ended within 0.05 m of its slot;
+    /// every follower (and the leader too if `leader`) was never 5 m or more from it.
+    fn assert_kept_clear_and_back(s: &Summary, leader: bool) {
+        for (name, r) in &s.robots.0 {
+            for m in &r.min_obstacle_distance {
+                assert!(m.distance >= 0.6, "{name} came {} m close at {} s", m.distance, m.t);
+            }
+            assert!(r.final_deviation < 0.05, "{name}: {r:?}");
+            if leader || name != "leader" {
+                assert!(r.max_deviation < 5.0, "{name}: {r:?}");
+            }
+        }
+        assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
+    }
+
     #[test]
     fn follower_left_behind_by_obstacles_comes_back() {
         // The field of issue 12: with the paper-part1 path and these three obstacles the
@@ -193,17 +208,8 @@ mod tests {
                 "obstacles=[{position=[4.672,4.189]},{position=[6.147,4.553]},{position=[10.969,10.854]}]",
             ],
         );
-        for (name, r) in &s.robots.0 {
-            for m in &r.min_obstacle_distance {
-                assert!(m.distance >= 0.6, "{name} came {} m close at {} s", m.distance, m.t);
-            }
-            assert!(r.final_deviation < 0.05, "{name}: {r:?}");
-            if name != "leader" {
-                assert!(r.max_deviation < 5.0, "{name}: {r:?}");
-            }
-        }
+        assert_kept_clear_and_back(&s, false);
         assert!(robot(&s, "leader").max_deviation < 1.5, "{:?}", robot(&s, "leader"));
-        assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
     }
 
     #[test]
@@ -218,14 +224,7 @@ mod tests {
                 "obstacles=[{position=[11.585,7.696]},{position=[11.766,10.309]},{position=[11.096,6.649]}]",
             ],
         );
-        for (name, r) in &s.robots.0 {
-            for m in &r.min_obstacle_distance {
-                assert!(m.distance >= 0.6, "{name} came {} m close at {} s", m.distance, m.t);
-            }
-            assert!(r.final_deviation < 0.05, "{name}: {r:?}");
-            assert!(r.max_deviation < 5.0, "{name}: {r:?}");
-        }
-        assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
+        assert_kept_clear_and_back(&s, true);
     }
 
     #[test]

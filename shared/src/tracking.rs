@@ -106,6 +106,13 @@ pub fn pursue_via(s: &Pose, w: Vector2<f64>, remaining: f64, v_r: f64, g: &Kanay
     Command::new((v_r.abs() + g.kx * remaining) * alpha.cos(), 2.0 * g.ktheta * alpha)
 }
 
+/// The C¹ smoothstep 3x² − 2x³ of x clamped to [0, 1]: 0 up to 0, 1 from 1 on.
+#[inline]
+pub fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
 /// Where the blend switches from the LQR to the tracking law, and from it to pursuit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Blend {
@@ -127,8 +134,7 @@ impl Blend {
     /// σ ∈ [0, 1]: 0 near the reference, 1 from twice the thresholds.
     pub fn weight(&self, s: &Pose, r: &Pose) -> f64 {
         let e = ((s.x - r.x).hypot(s.y - r.y) / self.near).max(wrap(s.z - r.z).abs() / self.near_heading);
-        let x = (e - 1.0).clamp(0.0, 1.0);
-        x * x * (3.0 - 2.0 * x)
+        smoothstep(e - 1.0)
     }
 
     /// (1 − σ) u_lqr + σ u_far, and σ, where u_far is the Kanayama law blended into pursuit
@@ -138,8 +144,7 @@ impl Blend {
         if w == 0.0 {
             return (u_lqr, 0.0);
         }
-        let x = ((s.x - r.pose.x).hypot(s.y - r.pose.y) / self.far - 1.0).clamp(0.0, 1.0);
-        let p = x * x * (3.0 - 2.0 * x);
+        let p = smoothstep((s.x - r.pose.x).hypot(s.y - r.pose.y) / self.far - 1.0);
         let u_far = if p == 0.0 {
             kanayama(s, r, g)
         } else if p == 1.0 {
