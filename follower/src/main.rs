@@ -96,6 +96,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut resume = args.resume;
     let mut leader_lost = false;
     let mut waiting: Option<(u64, Instant)> = None;
+    // The first tick of the current wait for the leader's state (the wait may span ticks).
+    let mut wait_from: Option<u64> = None;
     let limits = scenario.limits;
     let delay = Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3);
     let mut m = Box::new(Measurement::ZERO);
@@ -148,11 +150,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 );
             };
             let z = Pose::from(m.z[args.slot]);
+            // Ticks were missed (the process was stopped, or far too slow): the observers
+            // start again from this tick's measurements, whichever way the tick goes on.
+            let skipped = last.is_some_and(|t| k > t + 1);
+            let applied = |r: usize| shared::model::Command::new(m.applied[r][0], m.applied[r][1]);
+            ctrl.set_applied(applied(args.slot), applied(0));
             if have_l && l.tick == k {
                 // The leader's state of this tick is here: normal control.
                 if waiting.take().is_some() {
                     watchdog.disarm()?;
                 }
+                wait_from = None;
                 if leader_lost {
                     tracing::info!("{name}: the leader is back at tick {k}");
                     leader_lost = false;
@@ -160,14 +168,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 }
                 // A restarted follower, or one that missed ticks (stopped, or far too slow):
                 // its observers start again from this tick's measurements.
-                if resume || last.is_some_and(|t| k > t + 1) {
+                if resume || skipped {
                     ctrl.resume(&z, &Pose::from(l.z));
                     resume = false;
                 }
                 last = Some(k);
                 fill(&mut readings, &mut others);
-                let applied = |r: usize| shared::model::Command::new(m.applied[r][0], m.applied[r][1]);
-                ctrl.set_applied(applied(args.slot), applied(0));
                 let out = ctrl.step(&z, &l.view(index), &readings, &others);
                 std::thread::sleep(delay);
                 let mut wire = CommandWire::from_follower(k, args.slot as u32, &out);
@@ -197,8 +203,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     Instant::now()
                 }
             };
-            // Only a leader that was heard from can be lost (a restarted follower waits for it).
-            let gap = if have_l { k.saturating_sub(l.tick) } else { 0 };
+            // Only a leader that was heard from can be lost (a restarted follower waits for it),
+            // and only its silence while this follower waited counts: one that was stopped
+            // itself and comes back to an old leader state gives the leader its own deadline.
+            let from = *wait_from.get_or_insert(k);
+            let gap = if have_l { k.saturating_sub(l.tick.max(from - 1)) } else { 0 };
             let lost = match scenario.timing.mode {
                 TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
                 TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
@@ -208,6 +217,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 leader_lost = true;
             }
             if leader_lost && !resume {
+                if skipped {
+                    ctrl.resume_own(&z);
+                }
                 last = Some(k);
                 fill(&mut readings, &mut others);
                 let out = ctrl.brake(&z, limits.a_max, limits.alpha_max, &readings, &others);

@@ -448,19 +448,16 @@ impl Recovery {
     }
 }
 
-/// Difference (m/s, rad/s) between u_l,k and u_l,k+1 up to which a follower's reference uses
-/// the plan ([`off_plan`]). (0.03 and 0.05 were tried: no better on 400 fields.)
-const OFF_PLAN: f64 = 0.1;
-
-/// The leader's input for the second slot step in `filter` mode: its plan u_l,k+1 while the
-/// applied u_l,k is within 0.1 (m/s, rad/s) of it (the nominal case, bit for bit), u_l,k from
-/// 0.2 on, blended (smoothstep) between.
-fn off_plan(u: &Command, u_next: &Command) -> Command {
-    let d = (u - u_next).abs().max();
-    if d <= OFF_PLAN {
-        return *u_next;
+/// The leader's input for the second slot step in `filter` mode: its applied command u_l,k
+/// moved on by the plan's own change since the last tick (u_l,k+1 planned now minus the plan
+/// for k sent last tick), or u_l,k alone when there is no last plan. A leader correcting an
+/// error keeps most of its correction from one tick to the next, so this is what it will
+/// apply; the plan alone (the paper's u_l,k+1) is not. ([`FollowerController::step`].)
+fn next_leader_input(u: &Command, u_next: &Command, last_plan: Option<&Command>) -> Command {
+    match last_plan {
+        Some(p) => u + (u_next - p),
+        None => *u,
     }
-    u_next + (u - u_next) * crate::tracking::smoothstep((d - OFF_PLAN) / OFF_PLAN)
 }
 
 /// The point `d` (m) along the polyline `path` from its start, or its first vertex after the
@@ -492,7 +489,11 @@ pub struct FollowerController {
     leader: Ekf,
     lqr: LqrSolver,
     last_u: Option<Command>,
+    /// What the plant last applied to this follower (the brake ramps down from it).
+    applied: Command,
     last_leader_u: Option<Command>,
+    /// The leader's plan u_l,k+1 of the last tick (`filter` mode's slot prediction).
+    last_leader_plan: Option<Command>,
     last_out: Option<FollowerOutput>,
     safety: Option<SafetyFilter>,
     recovery: Option<Recovery>,
@@ -513,7 +514,9 @@ impl FollowerController {
             leader: Ekf::new(scenario.leader_estimate(), noise),
             lqr: LqrSolver::new(h, n),
             last_u: None,
+            applied: Command::zeros(),
             last_leader_u: None,
+            last_leader_plan: None,
             last_out: None,
             safety: scenario.safety_filter(),
             recovery: (scenario.safety.mode == SafetyMode::Filter).then(|| Recovery::new(scenario)),
@@ -528,8 +531,15 @@ impl FollowerController {
     /// A respawned follower: its own observer starts from this tick's measurement, its leader
     /// observer from the leader's.
     pub fn resume(&mut self, z: &Pose, leader_z: &Pose) {
-        self.own.restart(*z);
+        self.resume_own(z);
         self.resume_leader(leader_z);
+    }
+
+    /// A follower that missed ticks (stopped, or far too slow): its own observer starts again
+    /// from this tick's measurement (predicting one tick over a gap of many would leave it off
+    /// by the distance driven meanwhile, and the EKF then takes seconds to pull it back).
+    pub fn resume_own(&mut self, z: &Pose) {
+        self.own.restart(*z);
         self.last_u = None;
         if let Some(r) = &mut self.recovery {
             r.guard.reset();
@@ -540,6 +550,7 @@ impl FollowerController {
     /// leader (they differ from the sent ones when the plant held or braked them): the
     /// observers predict with them.
     pub fn set_applied(&mut self, own: Command, leader: Command) {
+        self.applied = own;
         if self.last_u.is_some() {
             self.last_u = Some(own);
         }
@@ -552,6 +563,7 @@ impl FollowerController {
     pub fn resume_leader(&mut self, leader_z: &Pose) {
         self.leader.restart(*leader_z);
         self.last_leader_u = None;
+        self.last_leader_plan = None;
     }
 
     /// The leader is lost: keep observing itself and come to a safe stop, braking within
@@ -565,9 +577,16 @@ impl FollowerController {
         others: &[Vector2<f64>],
     ) -> FollowerOutput {
         let t = self.period;
-        let last = self.last_u.unwrap_or_else(Command::zeros);
-        self.own.predict(&last, t);
-        self.own.update(z);
+        // From the command the plant applied (after a restart of the observer there is no
+        // command of this controller's to predict with).
+        let last = match self.last_u {
+            Some(u) => {
+                self.own.predict(&u, t);
+                self.own.update(z);
+                u
+            }
+            None => self.applied,
+        };
         let toward_zero = |x: f64, step: f64| x.signum() * (x.abs() - step).max(0.0);
         let u = Command::new(toward_zero(last.x, a_max * t), toward_zero(last.y, alpha_max * t));
         let (u, safety) = match &mut self.safety {
@@ -616,15 +635,17 @@ impl FollowerController {
         // `follower_reference`, operation for operation).
         let l1 = step(&l0, &leader.u, t);
         // The planned u_l,k+1 is the reference's input, u_l,k the applied command. Where they
-        // differ by much (a leader correcting an error, or deflected by the safety layer) the
-        // kink between the two slot steps is a reference turn rate of 20+ rad/s that spun the
-        // follower round at omega_max (seen after a leader restart: ω_r = 24 rad/s from
-        // u = (1.04, 1.26) against u_next = (0.98, 0.95)): `filter` mode then extrapolates
-        // with u_l,k ([`off_plan`]).
+        // differ (a leader correcting an error, or deflected by the safety layer) the kink
+        // between the two slot steps is a reference turn rate of about |Δω| l / (v T): a
+        // correction of 0.06 rad/s after an 80 ms stall gave f1 (l = 1.5 m) ω_r = 6.9 rad/s and
+        // a 0.3 m excursion that took 4 s to die out; 0.3 rad/s after a leader restart gave
+        // 24 rad/s. `filter` mode predicts the leader's next command instead
+        // ([`next_leader_input`]).
         let next = match &self.recovery {
-            Some(_) => off_plan(&leader.u, &leader.u_next),
+            Some(_) => next_leader_input(&leader.u, &leader.u_next, self.last_leader_plan.as_ref()),
             None => leader.u_next,
         };
+        self.last_leader_plan = Some(leader.u_next);
         let l2 = step(&l1, &next, t);
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
         let q = match &mut self.recovery {

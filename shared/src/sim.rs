@@ -407,4 +407,42 @@ mod tests {
             assert!(r.final_deviation < 0.01, "{name}: {r:?}");
         }
     }
+
+    /// Every process stalled for 80 ms (a loaded machine; the plant brakes every robot): the
+    /// followers come back to their slots without an excursion. The paper's slot step with the
+    /// leader's plan u_l,k+1 turned the leader's correction after the stall into a reference
+    /// turn rate of 6.9 rad/s for f1 and a 0.3 m excursion over 4 s (`paper` mode keeps it).
+    #[test]
+    fn a_stall_of_every_process_leaves_no_excursion() {
+        let excursion = |mode: &str| {
+            let s = Scenario::load("paper-part1", &[format!("safety.mode={mode}")]).unwrap();
+            let mut sim = Simulation::new(&s);
+            for _ in 0..401 {
+                sim.step();
+            }
+            let mut u = sim.commands.clone();
+            let brake = |x: f64, step: f64| x.signum() * (x.abs() - step).max(0.0);
+            for _ in 0..8 {
+                for c in &mut u {
+                    *c = Command::new(brake(c.x, s.limits.a_max * s.period), brake(c.y, s.limits.alpha_max * s.period));
+                }
+                sim.plant.integrate(&u);
+                sim.k += 1;
+            }
+            let mut z = Vec::new();
+            sim.plant.clone().measure(&mut z);
+            for (i, f) in sim.followers.iter_mut().enumerate() {
+                f.resume(&z[i + 1], &z[0]);
+            }
+            let mut worst: f64 = 0.0;
+            while !sim.done() {
+                let t = sim.step();
+                worst = t.rows[1..].iter().map(Row::deviation).fold(worst, f64::max);
+            }
+            worst
+        };
+        let filter = excursion("filter");
+        assert!(filter < 0.1, "filter: {filter} m");
+        assert!(excursion("paper") > 0.2, "the paper's slot step no longer shows the excursion");
+    }
 }
