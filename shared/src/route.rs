@@ -34,10 +34,17 @@ fn inside(p: Vector2<f64>, d: &Disc) -> bool {
     (p - d.centre).norm() < d.radius
 }
 
-/// Whether the straight line from `a` to `b` is clear of every disc (discs that contain `a`
-/// do not count: a robot may leave the disc it is in).
+/// Whether the segment a→b, from `a` inside `d`, leaves it: it does not first come closer
+/// to the centre. (Counting any segment from inside a disc as clear sent a robot at d_s from
+/// another straight at it, where the safety layer held it for good.)
+fn leaves(a: Vector2<f64>, b: Vector2<f64>, d: &Disc) -> bool {
+    (d.centre - a).dot(&(b - a)) <= 0.0
+}
+
+/// Whether the straight line from `a` to `b` is clear of every disc (a disc that contains
+/// `a` counts only if the line goes deeper into it: a robot may leave the disc it is in).
 pub fn clear(a: Vector2<f64>, b: Vector2<f64>, discs: &[Disc]) -> bool {
-    discs.iter().all(|d| inside(a, d) || !segment_hits(a, b, d))
+    discs.iter().all(|d| if inside(a, d) { leaves(a, b, d) } else { !segment_hits(a, b, d) })
 }
 
 /// The shortest-way search with its buffers, kept from call to call so the 100 Hz loop does
@@ -84,11 +91,20 @@ impl Router {
         let edge = |i: usize, j: usize| -> bool {
             let (a, b) = (nodes[i], nodes[j]);
             discs.iter().all(|d| {
-                // The start's edges may leave the discs it is in; the goal's may enter the discs
-                // it is in (a tracked point still catching up with its pushed-out slot).
-                ((i == 0 || j == 0) && inside(start, d))
-                    || ((i == 1 || j == 1) && inside(goal, d))
-                    || !segment_hits(a, b, d)
+                // The start's edges may leave the discs it is in (not go deeper); the goal's
+                // may enter the discs it is in (a tracked point still catching up with its
+                // pushed-out slot).
+                let from_start = if i == 0 {
+                    Some(b)
+                } else if j == 0 {
+                    Some(a)
+                } else {
+                    None
+                };
+                match from_start {
+                    Some(other) if inside(start, d) => leaves(start, other, d),
+                    _ => ((i == 1 || j == 1) && inside(goal, d)) || !segment_hits(a, b, d),
+                }
             })
         };
         dist.clear();
@@ -179,6 +195,23 @@ mod tests {
         let mut r = Router::default();
         assert!(r.shortest(Vector2::new(0.0, 0.8), Vector2::new(0.0, 6.0), &d).is_some());
         assert_eq!(r.path()[0], Vector2::new(0.0, 0.8));
+    }
+
+    #[test]
+    fn a_start_inside_a_disc_does_not_go_deeper() {
+        // Field 157 of seed 7: a follower at d_s = 0.6 from another, inside its disc of 0.8,
+        // its goal beyond it. The straight line runs at the other robot's centre: not clear;
+        // the way found leaves the disc first and goes round.
+        let d = [disc(8.47, 8.45, 0.8)];
+        let (s, g) = (Vector2::new(8.10, 7.98), Vector2::new(13.78, 9.86));
+        assert!(!clear(s, g, &d));
+        let mut r = Router::default();
+        r.shortest(s, g, &d).unwrap();
+        let first = r.path()[1] - s;
+        assert!((d[0].centre - s).dot(&first) <= 0.0, "{:?}", r.path());
+        assert!(r.path()[1..].windows(2).all(|w| !segment_hits(w[0], w[1], &d[0])));
+        // Straight away from the centre is clear.
+        assert!(clear(s, s + (s - d[0].centre), &d));
     }
 
     #[test]

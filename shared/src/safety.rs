@@ -160,7 +160,12 @@ impl SafetyFilter {
             // u ≈ 0: the robot would stand still for good (it does not move, so nothing
             // changes). Then they are dropped like infeasible ones; the centre conditions
             // still hold.
-            let stalled = u[0].abs() < STALL_V && u0[0].abs() > 4.0 * STALL_V;
+            // Likewise when they leave it standing and turn it against its nominal turn:
+            // turning in place moves nothing, and the look-ahead point held a robot facing
+            // the one free way out of a corner (an obstacle on one side, a robot at d_s on
+            // the other) rocking on the spot for 20 s.
+            let turned = u[1] * u0[1] < 0.0;
+            let stalled = u[0].abs() < STALL_V && (u0[0].abs() > 4.0 * STALL_V || turned);
             if !stalled {
                 return (Command::new(u[0], u[1]), Intervention::Adjusted);
             }
@@ -272,6 +277,23 @@ mod tests {
             min_d = min_d.min((s.xy() - obstacles[0]).norm());
         }
         assert!(min_d >= 0.6, "came {min_d} m close");
+    }
+
+    #[test]
+    fn a_standing_robot_may_turn_to_the_way_out() {
+        // Field 157 of seed 7: f1 facing north, an obstacle ahead to its right whose
+        // look-ahead disc its look-ahead point is in; the free way is east (turn right). At a
+        // standstill the look-ahead condition alone forced a left turn; now the nominal turn
+        // stands (turning in place moves nothing).
+        let mut f = crate::scenario::Scenario::load("paper-part1", &[]).unwrap().safety_filter().unwrap();
+        let s = Pose::new(8.466, 8.448, 1.616);
+        let mut readings = Vec::new();
+        scan(&s, &[Vector2::new(9.069, 9.383)], 4.0, &mut readings);
+        let other = [Vector2::new(8.097, 7.975)];
+        let env = Surroundings { own: s, others: &other, scan: &readings };
+        let (u, _) = f.filter(Command::new(-0.19, -5.5), &env);
+        assert!(u.y < 0.0, "{u:?}");
+        assert!(u.x.abs() < 0.05, "{u:?}");
     }
 
     proptest! {
