@@ -168,7 +168,10 @@ fn record(
         let mut failure: Option<String> = None;
         let r = ws
             .wait_and_process(|id| {
-                if id.has_event_from(&g_ready) {
+                // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
+                // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
+                // again (README, "Lost notifications"). It is drained on every timer tick too.
+                if id.has_event_from(&g_ready) || id.has_event_from(&g_timer) {
                     let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
                 }
                 if id.has_event_from(&g_timer) {
