@@ -5,7 +5,7 @@ use anyhow::{Context, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use nix::sys::signal::Signal;
-use shared::faults::{Fault, FaultAction, FaultTarget, FaultTime};
+use shared::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultTarget, FaultTime};
 use shared::flightlog::{
     CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord,
     TickFrame,
@@ -125,11 +125,17 @@ impl Recorder {
 }
 
 /// What the launcher does about faults: injects them, notices failed children, restarts them.
+/// A restarted process that fails again within this time is in a crash loop.
+const CRASH_LOOP: Duration = Duration::from_secs(1);
+
 struct Supervisor {
     policy: shared::faults::Supervision,
     injections: Vec<(Fault, f64)>,
     restarts: std::collections::HashMap<String, u32>,
     pending: Vec<(String, Instant)>,
+    /// When each restarted process was last started (a crash loop backs off, a process that
+    /// had been running does not).
+    started: std::collections::HashMap<String, Instant>,
     rng: rand_chacha::ChaCha8Rng,
     followers: Vec<String>,
     log: Vec<FaultRecord>,
@@ -153,6 +159,7 @@ impl Supervisor {
             injections,
             restarts: Default::default(),
             pending: Vec::new(),
+            started: Default::default(),
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(scenario.noise.seed ^ 0x5eed),
             followers: scenario.robot_names().into_iter().skip(1).collect(),
             log: Vec::new(),
@@ -243,6 +250,7 @@ impl Supervisor {
             transport::reap_dead_nodes(config);
             let (bin, args) = program(self, &name)?;
             children.spawn(&name, bin, &args)?;
+            self.started.insert(name.clone(), Instant::now());
             tracing::info!("t = {t:.2} s: restarted {name}");
             self.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
         }
@@ -260,7 +268,15 @@ impl Supervisor {
         }
         if restart {
             *n += 1;
-            self.pending.push((name.to_string(), Instant::now() + Duration::from_millis(self.policy.backoff_ms)));
+            // Without a `backoff_ms`, a process that had run for CRASH_LOOP since its last
+            // start is started again at once (a leader's followers brake meanwhile: a 200 ms
+            // wait made a leader kill cost 2.6 s of formation instead of under 1 s), one that
+            // failed sooner after a wait, so a crash loop does not spin.
+            let now = Instant::now();
+            let looping = self.started.get(name).is_some_and(|s| now.duration_since(*s) < CRASH_LOOP);
+            let ms = self.policy.backoff_ms.unwrap_or(if looping { CRASH_LOOP_BACKOFF_MS } else { 0 });
+            let wait = Duration::from_millis(ms);
+            self.pending.push((name.to_string(), now + wait));
         }
         Ok(())
     }
@@ -699,4 +715,38 @@ fn host_loop(
         bail!("host {} of run {} did not complete: {reason} (logs in {})", h.pl.host, h.run_id, h.dir.display());
     }
     Ok(RunOutcome { run_id: h.run_id.to_string(), dir: h.dir.to_path_buf(), recorded: false })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::process::ExitStatusExt;
+
+    fn supervisor(set: &[&str]) -> Supervisor {
+        let mut o = vec!["supervision.restart=on-failure".to_string()];
+        o.extend(set.iter().map(|s| s.to_string()));
+        Supervisor::new(&Scenario::load("paper-part1", &o).unwrap()).unwrap()
+    }
+
+    fn wait_of(s: &Supervisor) -> Duration {
+        s.pending.last().unwrap().1.saturating_duration_since(Instant::now())
+    }
+
+    #[test]
+    fn a_process_that_was_running_restarts_at_once_and_a_crash_loop_backs_off() {
+        let killed = std::process::ExitStatus::from_raw(9);
+        let mut s = supervisor(&[]);
+        s.exited("leader", killed, 4.0).unwrap();
+        assert_eq!(wait_of(&s), Duration::ZERO);
+        // Restarted just now and dead again: a crash loop.
+        s.pending.clear();
+        s.started.insert("leader".into(), Instant::now());
+        s.exited("leader", killed, 4.1).unwrap();
+        let w = wait_of(&s);
+        assert!(w > Duration::from_millis(CRASH_LOOP_BACKOFF_MS - 50), "{w:?}");
+        // An explicit backoff_ms is always waited.
+        let mut s = supervisor(&["supervision.backoff_ms=100"]);
+        s.exited("f1", killed, 6.0).unwrap();
+        assert!(wait_of(&s) > Duration::from_millis(50));
+    }
 }

@@ -157,9 +157,11 @@ pub struct Supervision {
     /// Restarts per process at most.
     #[serde(default = "default_max_restarts")]
     pub max_restarts: u32,
-    /// Wait before a restart (ms).
-    #[serde(default = "default_backoff_ms")]
-    pub backoff_ms: u64,
+    /// Wait before a restart (ms). Unset: none for a process that had been running for 1 s
+    /// or more since its last start, [`CRASH_LOOP_BACKOFF_MS`] for one that failed sooner (a
+    /// crash loop does not spin).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backoff_ms: Option<u64>,
     /// Faults to inject, as `--inject` specs.
     #[serde(default)]
     pub inject: Vec<String>,
@@ -170,7 +172,7 @@ impl Default for Supervision {
         Self {
             restart: RestartPolicy::default(),
             max_restarts: default_max_restarts(),
-            backoff_ms: default_backoff_ms(),
+            backoff_ms: None,
             inject: Vec::new(),
         }
     }
@@ -179,9 +181,8 @@ impl Default for Supervision {
 fn default_max_restarts() -> u32 {
     3
 }
-fn default_backoff_ms() -> u64 {
-    200
-}
+/// The wait before restarting a process in a crash loop when `backoff_ms` is unset (ms).
+pub const CRASH_LOOP_BACKOFF_MS: u64 = 200;
 
 /// Restart policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -255,12 +255,17 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
             if o.detected_at.is_none() && t.lost.contains(&(idx as u16)) {
                 o.detected_at = Some(t.t);
             }
+            // Back: restarted, no longer lost (a restart can come before the plant has
+            // counted the robot lost: then from the detection on) and on its slot; for the
+            // leader, every follower on its slot too (the formation is back).
             if let (Some(back), None) = (o.restarted_at, o.back_in_formation_at) {
-                if t.t >= back && !t.lost.contains(&(idx as u16)) {
-                    if let Some(row) = t.rows.get(idx) {
-                        if row.deviation() < crate::record::SETTLE_THRESHOLD {
-                            o.back_in_formation_at = Some(t.t);
-                        }
+                let since = o.detected_at.map_or(back, |d| d.max(back));
+                if t.t >= since && !t.lost.contains(&(idx as u16)) {
+                    let on_slot = |row: &RowRecord| row.deviation() < crate::record::SETTLE_THRESHOLD;
+                    let formed =
+                        if idx == 0 { t.rows.iter().all(on_slot) } else { t.rows.get(idx).is_some_and(on_slot) };
+                    if formed {
+                        o.back_in_formation_at = Some(t.t);
                     }
                 }
             }
