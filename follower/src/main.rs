@@ -207,7 +207,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             // and only its silence while this follower waited counts: one that was stopped
             // itself and comes back to an old leader state gives the leader its own deadline.
             let from = *wait_from.get_or_insert(k);
-            let gap = if have_l { k.saturating_sub(l.tick.max(from - 1)) } else { 0 };
+            let gap = if have_l { k.saturating_sub(l.tick.max(from.saturating_sub(1))) } else { 0 };
             let lost = match scenario.timing.mode {
                 TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
                 TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
