@@ -170,7 +170,7 @@ fn record(
             .wait_and_process(|id| {
                 // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
                 // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
-                // again (README, "Lost notifications"). It is drained on every timer tick too.
+                // again (../shared/SPEC.md §9). It is drained on every timer tick too.
                 if id.has_event_from(&g_ready) || id.has_event_from(&g_timer) {
                     let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
                 }

@@ -124,10 +124,10 @@ impl Recorder {
     }
 }
 
-/// What the launcher does about faults: injects them, notices failed children, restarts them.
 /// A restarted process that fails again within this time is in a crash loop.
 const CRASH_LOOP: Duration = Duration::from_secs(1);
 
+/// What the launcher does about faults: injects them, notices failed children, restarts them.
 struct Supervisor {
     policy: shared::faults::Supervision,
     injections: Vec<(Fault, f64)>,
@@ -431,7 +431,7 @@ fn record_run(
         let r = transport::wait_and_process(&ws, |id| {
             // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
             // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
-            // again (README, "Lost notifications"). It is drained on every timer tick too.
+            // again (../shared/SPEC.md §9). It is drained on every timer tick too.
             if id.has_event_from(&g_ready) || id.has_event_from(&g_timer) {
                 let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
             }
