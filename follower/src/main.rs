@@ -96,8 +96,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut resume = args.resume;
     let mut leader_lost = false;
     let mut waiting: Option<(u64, Instant)> = None;
-    // The first tick of the current wait for the leader's state (the wait may span ticks).
-    let mut wait_from: Option<u64> = None;
     let limits = scenario.limits;
     let delay = Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3);
     let mut m = Box::new(Measurement::ZERO);
@@ -160,7 +158,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
                 if waiting.take().is_some() {
                     watchdog.disarm()?;
                 }
-                wait_from = None;
                 if leader_lost {
                     tracing::info!("{name}: the leader is back at tick {k}");
                     leader_lost = false;
@@ -203,11 +200,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     Instant::now()
                 }
             };
-            // Only a leader that was heard from can be lost (a restarted follower waits for it),
-            // and only its silence while this follower waited counts: one that was stopped
-            // itself and comes back to an old leader state gives the leader its own deadline.
-            let from = *wait_from.get_or_insert(k);
-            let gap = if have_l { k.saturating_sub(l.tick.max(from.saturating_sub(1))) } else { 0 };
+            // Only a leader that was heard from can be lost (a restarted follower waits for it).
+            let gap = if have_l { k.saturating_sub(l.tick) } else { 0 };
             let lost = match scenario.timing.mode {
                 TimingMode::Realtime => gap >= LEADER_LOST_TICKS,
                 TimingMode::Lockstep => since.elapsed() >= LEADER_LOST_WAIT,
