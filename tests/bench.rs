@@ -118,7 +118,7 @@ fn a_tiny_run_writes_every_key() {
     let ids: Vec<&str> = err.split("(run ").skip(1).filter_map(|s| s.split(')').next()).collect();
     assert!(ids.len() >= 6, "{}", text(&o));
     for id in ids {
-        assert!(shared::transport::namespace_files(id).is_empty(), "namespace of {id} left behind");
+        assert!(formation_ipc::transport::namespace_files(id).is_empty(), "namespace of {id} left behind");
         assert!(crate::util::processes_with(id).is_empty(), "a process of {id} is still alive");
     }
 }

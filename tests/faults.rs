@@ -20,27 +20,52 @@ fn rows(out: &std::path::Path) -> Vec<(f64, String, [f64; 5])> {
         .collect()
 }
 
+/// A run that ended well: its launcher (which reaps its children when dropped), where it wrote,
+/// its summary and its scratch directory (dropped after the launcher: fields drop in order).
+struct Finished {
+    launch: Launch,
+    out: std::path::PathBuf,
+    summary: serde_json::Value,
+    dir: Scratch,
+}
+
+/// Runs `formation run ARGS` into a fresh scratch directory named after `tag`, waits at most
+/// `limit_s` for it to end, and asserts that it succeeded. The caller holds `exclusive()`.
+fn run_to_end(tag: &str, args: &[&str], limit_s: u64) -> Finished {
+    let dir = Scratch::new(tag);
+    let out = dir.path().join("run");
+    let mut launch = Launch::start(args, &out);
+    let o = launch.wait(Duration::from_secs(limit_s)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let summary = summary(&out);
+    Finished { launch, out, summary, dir }
+}
+
 fn assert_clean(l: &Launch) {
     let id = l.run_id().expect("run id");
     assert!(
-        shared::transport::namespace_files(&id).is_empty(),
+        formation_ipc::transport::namespace_files(&id).is_empty(),
         "files left: {:?}",
-        shared::transport::namespace_files(&id)
+        formation_ipc::transport::namespace_files(&id)
     );
     assert!(processes_with(&id).is_empty(), "processes left");
 }
 
 fn kill_and_rejoin(mode: &str) {
     let _x = exclusive();
-    let dir = Scratch::new(&format!("kill-{mode}"));
-    let out = dir.path().join("run");
+    // Lockstep runs ~17 times faster than real time, so the 100 ms backoff and the respawn cost
+    // 1.3-2 s of run time: the new f1 starts 3.5 m from its slot, soft-starts within a_max and
+    // needs 6-9 s to settle (a loaded CI machine once took longer than the 11.5 s a 20 s run
+    // left it). Lockstep ticks are cheap: it gets 30 s.
+    let duration = if mode == "lockstep" { 30 } else { 20 };
+    let set_duration = format!("duration={duration}");
     let args = [
         "paper-part1",
         "--mode",
         mode,
         "--quiet",
         "--set",
-        "duration=20",
+        &set_duration,
         "--set",
         "supervision.restart=on-failure",
         "--set",
@@ -48,10 +73,8 @@ fn kill_and_rejoin(mode: &str) {
         "--inject",
         "kill:f1@6s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(300)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end(&format!("kill-{mode}"), &args, 300);
+    let (out, s) = (&run.out, &run.summary);
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{s}");
     let f = &faults[0];
@@ -65,8 +88,8 @@ fn kill_and_rejoin(mode: &str) {
     let restarted = f["restarted_at"].as_f64().expect("restarted");
     assert!(f["back_in_formation_at"].as_f64().is_some_and(|b| b >= restarted), "{f}");
     // Every robot at every tick, the survivors never lost.
-    let r = rows(&out);
-    assert_eq!(r.len(), 3 * 2001);
+    let r = rows(out);
+    assert_eq!(r.len(), 3 * (100 * duration + 1));
     // No survivor is lost because of the kill. On a machine so loaded that the plant itself
     // wakes late (other builds on both cores), survivors miss deadlines of their own, so the
     // strict check needs a machine that keeps 100 Hz.
@@ -89,7 +112,7 @@ fn kill_and_rejoin(mode: &str) {
         let d = s["robots"][name]["final_deviation"].as_f64().unwrap();
         assert!(d < 0.05, "{name} final deviation {d}: {s}");
     }
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
@@ -105,8 +128,6 @@ fn killed_follower_is_braked_and_rejoins_lockstep() {
 #[test]
 fn twenty_kills_leave_no_crashed_survivor_and_no_shared_memory() {
     let _x = exclusive();
-    let dir = Scratch::new("twenty");
-    let out = dir.path().join("run");
     let args = [
         "paper-part1",
         "--mode",
@@ -123,17 +144,15 @@ fn twenty_kills_leave_no_crashed_survivor_and_no_shared_memory() {
         "--inject",
         "kill:random-follower@every:0.6s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("twenty", &args, 120);
+    let s = &run.summary;
     let faults = s["faults"].as_array().unwrap();
     let kills = faults.iter().filter(|f| f["kind"] == "kill").count();
     assert!(kills >= 20, "{kills} kills: {s}");
     // Nothing but the injected kills: no survivor (nor a restarted follower) crashed.
     assert!(faults.iter().all(|f| f["kind"] == "kill" && f["robot"] != "leader"), "{s}");
     assert_eq!(s["timing"]["ticks"], 1401);
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
@@ -141,8 +160,6 @@ fn a_fault_storm_over_every_process_kind_keeps_every_tick_and_leaves_nothing() {
     // `kill:random` draws any process: plant, sensor, leader or a follower. A shortened storm
     // (the is 60 s with a kill every 0.5 s): 15 s, a kill every 0.7 s, restarts on.
     let _x = exclusive();
-    let dir = Scratch::new("storm");
-    let out = dir.path().join("run");
     let args = [
         "paper-part1",
         "--mode",
@@ -159,34 +176,29 @@ fn a_fault_storm_over_every_process_kind_keeps_every_tick_and_leaves_nothing() {
         "--inject",
         "kill:random@every:0.7s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(180)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("storm", &args, 180);
+    let (out, s) = (&run.out, &run.summary);
     let faults = s["faults"].as_array().unwrap();
     assert!(faults.len() >= 20, "{s}");
     // Only the injected kills, and every one was restarted.
     assert!(faults.iter().all(|f| f["kind"] == "kill" && f["restarted_at"].is_number()), "{s}");
     assert_eq!(s["timing"]["ticks"], 1501, "every tick recorded through the storm: {s}");
     // The flight log reads back end to end.
-    let e = dir.path().join("e");
+    let e = run.dir.path().join("e");
     let x = crate::util::formation(&["export", out.join("flight.log").to_str().unwrap(), "--csv", e.to_str().unwrap()]);
     assert!(x.status.success(), "{}", text(&x));
     let rows = std::fs::read_to_string(e.join("trajectory.csv")).unwrap().lines().count() - 1;
     assert_eq!(rows, 3 * 1501);
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
 fn leader_loss_stops_the_followers_apart() {
     let _x = exclusive();
-    let dir = Scratch::new("leader-loss");
-    let out = dir.path().join("run");
     let args = ["paper-part1", "--mode", "realtime", "--quiet", "--set", "duration=9", "--inject", "kill:leader@5s"];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let r = rows(&out);
+    let run = run_to_end("leader-loss", &args, 120);
+    let out = &run.out;
+    let r = rows(out);
     let last_t = r.last().unwrap().0;
     let at_end: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.0 == last_t).collect();
     for x in &at_end {
@@ -195,14 +207,12 @@ fn leader_loss_stops_the_followers_apart() {
     let (a, b) = (at_end[1].2, at_end[2].2);
     let gap = (a[0] - b[0]).hypot(a[1] - b[1]);
     assert!(gap >= 0.6, "followers {gap} m apart");
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
 fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back() {
     let _x = exclusive();
-    let dir = Scratch::new("leader-restart");
-    let out = dir.path().join("run");
     let args = [
         "paper-part1",
         "--mode",
@@ -215,10 +225,8 @@ fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back()
         "--inject",
         "kill:leader@4s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("leader-restart", &args, 120);
+    let (out, s) = (&run.out, &run.summary);
     let f = &s["faults"][0];
     assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("leader"), Some("kill")), "{s}");
     for key in ["detected_at", "restarted_at", "back_in_formation_at"] {
@@ -227,7 +235,7 @@ fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back()
     // It took up its predecessor's reference where it was: the leader does not jump, and
     // every robot ends on its slot (the followers, stopped while it was gone, need 6-9 s to
     // re-form: a follower that stopped mid-turn starts with a heading error of ~2 rad).
-    let r = rows(&out);
+    let r = rows(out);
     let mine: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.1 == "leader").collect();
     for w in mine.windows(2) {
         let step = (w[1].2[0] - w[0].2[0]).hypot(w[1].2[1] - w[0].2[1]);
@@ -236,14 +244,34 @@ fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back()
     for name in ["leader", "f1", "f2"] {
         assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
     }
-    assert_clean(&l);
+    // No jump in the commands when the followers (and the new leader) start again from the
+    // stop: the soft start ramps within [limits] a_max = 2 m/s² (before, 38-60 m/s² in one
+    // tick). The paper's tracking itself is not bound by a_max (2.3 m/s² seen once, 10 s
+    // later, on a loaded CI machine), so the bound checked is twice a_max.
+    let speeds = commanded_speeds(out);
+    for (name, v) in &speeds {
+        for w in v.windows(2).filter(|w| w[0].0 >= 3.9) {
+            let a = (w[1].1 - w[0].1).abs() / 0.01;
+            assert!(a <= 4.0, "{name}: {a} m/s² at t = {}", w[1].0);
+        }
+    }
+    assert_clean(&run.launch);
+}
+
+/// Each robot's (t, v) from trajectory.csv: v is the command the plant applied.
+fn commanded_speeds(out: &std::path::Path) -> std::collections::BTreeMap<String, Vec<(f64, f64)>> {
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut m = std::collections::BTreeMap::<String, Vec<(f64, f64)>>::new();
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        m.entry(f[1].to_string()).or_default().push((f[0].parse().unwrap(), f[10].parse().unwrap()));
+    }
+    m
 }
 
 #[test]
 fn stopped_and_continued_follower_comes_back() {
     let _x = exclusive();
-    let dir = Scratch::new("stop-cont");
-    let out = dir.path().join("run");
     let args = [
         "paper-part1",
         "--mode",
@@ -256,15 +284,13 @@ fn stopped_and_continued_follower_comes_back() {
         "--inject",
         "cont:f2@6s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("stop-cont", &args, 120);
+    let s = &run.summary;
     let f = s["faults"].as_array().unwrap().iter().find(|f| f["kind"] == "stop").cloned().expect("stop fault");
     assert!(f["detected_at"].as_f64().is_some(), "{s}");
     assert!(f["back_in_formation_at"].as_f64().is_some(), "{s}");
     assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
@@ -309,8 +335,6 @@ fn a_dead_plant_ends_the_run_with_a_report_and_an_intact_log() {
 #[test]
 fn a_restarted_plant_resumes_from_the_flight_log() {
     let _x = exclusive();
-    let dir = Scratch::new("plant-restart");
-    let out = dir.path().join("run");
     let args = [
         "paper-part1",
         "--mode",
@@ -323,10 +347,8 @@ fn a_restarted_plant_resumes_from_the_flight_log() {
         "--inject",
         "kill:plant@4s",
     ];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("plant-restart", &args, 120);
+    let (out, s) = (&run.out, &run.summary);
     assert_eq!(s["timing"]["ticks"], 1001, "every tick recorded across the restart: {s}");
     let f = &s["faults"][0];
     assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("plant"), Some("kill")), "{s}");
@@ -337,7 +359,7 @@ fn a_restarted_plant_resumes_from_the_flight_log() {
     let wall = s["timing"]["wall_time_s"].as_f64().unwrap();
     assert!(wall < 11.5, "the resumed plant froze the run: {wall} s of wall time for 10 s: {s}");
     // The trajectory is continuous across the restart: no robot jumps.
-    let r = rows(&out);
+    let r = rows(out);
     for name in ["leader", "f1", "f2"] {
         let mine: Vec<&(f64, String, [f64; 5])> = r.iter().filter(|x| x.1 == name).collect();
         for w in mine.windows(2) {
@@ -345,24 +367,100 @@ fn a_restarted_plant_resumes_from_the_flight_log() {
             assert!(step < 0.06, "{name} jumped {step} m at t = {}", w[1].0);
         }
     }
-    assert_clean(&l);
+    assert_clean(&run.launch);
 }
 
 #[test]
 fn a_lying_controllers_nan_commands_are_rejected_and_counted() {
     let _x = exclusive();
-    let dir = Scratch::new("lie");
-    let out = dir.path().join("run");
     let args = ["paper-part1", "--mode", "lockstep", "--quiet", "--set", "duration=12", "--inject", "lie:f2@5s"];
-    let mut l = Launch::start(&args, &out);
-    let o = l.wait(Duration::from_secs(120)).clone();
-    assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&out);
+    let run = run_to_end("lie", &args, 120);
+    let (out, s) = (&run.out, &run.summary);
     assert_eq!(s["timing"]["rejected_commands"]["f2"], 50, "{s}");
     assert_eq!(s["timing"]["rejected_commands"]["f1"], 0, "{s}");
     assert_eq!(s["timing"]["rejected_commands"]["leader"], 0, "{s}");
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert!(!csv.contains("NaN") && !csv.contains("inf"), "a rejected command never reaches the plant");
     assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
-    assert_clean(&l);
+    assert_clean(&run.launch);
+}
+
+#[test]
+fn a_killed_sensor_in_lockstep_leaves_the_run_equal_to_the_simulator() {
+    // The leader waits for the scan of its tick, the plant for the leader's command; the
+    // restarted sensor gets the plant's last truth at once (the plant hands late subscribers
+    // the history while it waits), so the run goes on where it was, bit for bit. Before, the
+    // new sensor never saw that truth: 1 s later the plant lost every robot for the rest of
+    // the run.
+    let _x = exclusive();
+    let args = [
+        "paper-part3",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--set",
+        "duration=10",
+        "--set",
+        "supervision.restart=on-failure",
+        "--inject",
+        "kill:sensor@4s",
+    ];
+    let run = run_to_end("sensor-lockstep", &args, 120);
+    let (out, s) = (&run.out, &run.summary);
+    let f = &s["faults"][0];
+    assert_eq!((f["robot"].as_str(), f["kind"].as_str()), (Some("sensor"), Some("kill")), "{s}");
+    assert!(f["detected_at"].is_number() && f["restarted_at"].is_number(), "{s}");
+    for name in ["leader", "f1", "f2"] {
+        assert_eq!(s["timing"]["lost_ticks"][name], 0, "{name}: {s}");
+    }
+    let sim = run.dir.path().join("sim");
+    let x = crate::util::formation(&[
+        "sim",
+        "paper-part3",
+        "--set",
+        "duration=10",
+        "--out",
+        sim.to_str().unwrap(),
+        "--quiet",
+        "--no-plots",
+    ]);
+    assert!(x.status.success(), "{}", text(&x));
+    let a = std::fs::read(out.join("trajectory.csv")).unwrap();
+    assert!(a == std::fs::read(sim.join("trajectory.csv")).unwrap(), "the run left the simulator's trajectory");
+    assert_clean(&run.launch);
+}
+
+#[test]
+fn a_stopped_sensor_is_bridged_for_half_a_second_then_the_robots_are_braked() {
+    // Realtime: the leader and the followers carry their last scan to their new poses while
+    // the sensor is silent, for 0.5 s at most (`SCAN_HOLD_TICKS`), then stop commanding, and
+    // the plant brakes them. A 0.3 s outage costs nothing; a 1 s one about 0.5 s of braking.
+    // (Before, each outage cost its whole length plus the time to come back.)
+    let _x = exclusive();
+    let args = [
+        "paper-part3",
+        "--mode",
+        "realtime",
+        "--quiet",
+        "--set",
+        "duration=20",
+        "--inject",
+        "stop:sensor@3s",
+        "--inject",
+        "cont:sensor@3.3s",
+        "--inject",
+        "stop:sensor@6s",
+        "--inject",
+        "cont:sensor@7s",
+    ];
+    let run = run_to_end("sensor-stop", &args, 120);
+    let s = &run.summary;
+    for name in ["leader", "f1", "f2"] {
+        // 0.5 s of the second outage, plus the 3 misses that tell the plant, plus what a
+        // loaded machine adds; well below the 1.3 s that both outages would cost unbridged.
+        let lost = s["timing"]["lost_ticks"][name].as_u64().unwrap();
+        assert!((40..=90).contains(&lost), "{name}: lost for {lost} ticks: {s}");
+        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
+    }
+    assert_clean(&run.launch);
 }

@@ -1,7 +1,7 @@
 //! `formation export --mcap`: the MCAP file read back with the `mcap` crate.
 
 use crate::util::{Launch, Scratch, exclusive, formation, text};
-use shared::flightlog::{LogRecord, read_log};
+use formation_log::flightlog::{LogRecord, read_log};
 use std::collections::BTreeMap;
 use std::time::Duration;
 

@@ -28,9 +28,9 @@ fn run_args<'a>(name: &'a str, mode: &'a str, set: &[&'a str]) -> Vec<&'a str> {
 fn assert_clean(l: &Launch) {
     let id = l.run_id().expect("run id written");
     assert!(
-        shared::transport::namespace_files(&id).is_empty(),
+        formation_ipc::transport::namespace_files(&id).is_empty(),
         "files left: {:?}",
-        shared::transport::namespace_files(&id)
+        formation_ipc::transport::namespace_files(&id)
     );
     assert!(processes_with(&id).is_empty(), "processes left: {:?}", processes_with(&id));
 }
@@ -131,7 +131,7 @@ fn interrupt(sig: Signal, whole_group: bool) {
     });
     assert!(running, "the run never got going");
     let id = l.run_id().unwrap();
-    assert!(!shared::transport::namespace_files(&id).is_empty());
+    assert!(!formation_ipc::transport::namespace_files(&id).is_empty());
     if whole_group {
         l.signal(sig)
     } else {
@@ -181,7 +181,7 @@ fn a_child_that_crashes_at_start_fails_the_run_with_its_name() {
     assert!(named, "{}", text(&o));
     assert!(err.contains("] cannot start: simulated crash"), "child output is prefixed: {}", text(&o));
     let id = std::fs::read_to_string(out.join("run-id")).unwrap();
-    assert!(shared::transport::namespace_files(id.trim()).is_empty());
+    assert!(formation_ipc::transport::namespace_files(id.trim()).is_empty());
     assert!(processes_with(id.trim()).is_empty());
 }
 

@@ -40,7 +40,9 @@ impl Scratch {
 
 impl Drop for Scratch {
     fn drop(&mut self) {
-        if !std::thread::panicking() {
+        // A failed test keeps its directory to look at; so does every test with
+        // FORMATION_TEST_KEEP set.
+        if !std::thread::panicking() && std::env::var_os("FORMATION_TEST_KEEP").is_none() {
             let _ = std::fs::remove_dir_all(&self.0);
         }
     }
@@ -183,7 +185,7 @@ impl Drop for Launch {
             for pid in processes_with(&id) {
                 let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
             }
-            let _ = shared::transport::remove_namespace(&id);
+            let _ = formation_ipc::transport::remove_namespace(&id);
         }
         if std::thread::panicking() {
             if let Some(o) = &self.output {

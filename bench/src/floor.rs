@@ -2,13 +2,13 @@
 //! follower in a fresh namespace, and the recorder in this process, as `formation run` records
 //! (same ports, same ready/start handshake, same acks), minus the flight log.
 
-use crate::procs::{self, Children};
+use crate::procs::{self, Children, StartFailure};
 use crate::roles::{RoleKind, robot_names};
 use anyhow::{Context, bail};
+use formation_ipc::messages::{LeaderEvents, Progress, Record};
+use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use shared::messages::{LeaderEvents, Progress, Record};
-use shared::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -50,7 +50,7 @@ pub struct FloorOutcome {
     /// No record came for the stall time: the run was stopped; `ticks` is how far it got.
     pub stalled: bool,
     /// The plant's loop-closure latency (none if the run stalled).
-    pub latency: Option<shared::latency::Latency>,
+    pub latency: Option<formation_ipc::latency::Latency>,
     /// VmRSS of the roles and this process after the last tick (kB).
     pub rss_kb_total: u64,
     /// The run's /dev/shm files after the last tick (bytes).
@@ -101,7 +101,7 @@ struct Recorded {
     cpu: Vec<(String, f64)>,
     recorder_cpu_s: f64,
     stalled: bool,
-    latency: Option<shared::latency::Latency>,
+    latency: Option<formation_ipc::latency::Latency>,
     rss_kb_total: u64,
     shm_bytes: u64,
 }
@@ -159,44 +159,13 @@ fn record(
         expected.push((ready_id(Role::Robot(i)), name.clone()));
     }
 
-    let ws = transport::waitset()?;
-    {
-        let g_ready = ws.attach_notification(&ready).map_err(transport::err("attach ready"))?;
-        let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
-        timer.every(Duration::from_millis(20))?;
-        let deadline = Instant::now() + startup_timeout;
-        let mut failure: Option<String> = None;
-        let r = ws
-            .wait_and_process(|id| {
-                // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
-                // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
-                // again (../shared/SPEC.md §9). It is drained on every timer tick too.
-                if id.has_event_from(&g_ready) || id.has_event_from(&g_timer) {
-                    let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
-                }
-                if id.has_event_from(&g_timer) {
-                    timer.ack();
-                    if let Some((name, st)) = children.exited() {
-                        failure = Some(format!("{name} exited during start-up ({st})"));
-                    } else if Instant::now() > deadline {
-                        let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
-                        failure = Some(format!("{} did not come up within {:?}", missing.join(", "), startup_timeout));
-                    }
-                }
-                if expected.is_empty() || failure.is_some() {
-                    CallbackProgression::Stop
-                } else {
-                    CallbackProgression::Continue
-                }
-            })
-            .map_err(transport::err("waiting for the processes"))?;
-        if let Some(f) = failure {
-            bail!("{f}");
-        }
-        if !matches!(r, WaitSetRunResult::StopRequest) {
-            bail!("interrupted during start-up");
-        }
+    match procs::wait_until_ready(&ready, &timer, &mut children, &mut expected, startup_timeout)? {
+        Ok(()) => {}
+        Err(StartFailure::Exited { name, status }) => bail!("{name} exited during start-up ({status})"),
+        Err(StartFailure::Missing(m)) => bail!("{} did not come up within {startup_timeout:?}", m.join(", ")),
+        Err(StartFailure::Interrupted) => bail!("interrupted during start-up"),
     }
+    let ws = transport::waitset()?;
 
     let mut got = 0u64;
     let mut last_tick: Option<u64> = None;
@@ -283,15 +252,15 @@ fn record(
     // is final.
     let hz = procs::clock_ticks();
     let cpu =
-        children.procs.iter().map(|p| (p.name.clone(), procs::proc_cpu_s(p.pid(), hz).unwrap_or(f64::NAN))).collect();
-    let rss_kb_total = children.procs.iter().filter_map(|p| procs::rss_kb(p.pid())).sum::<u64>()
+        children.procs().iter().map(|p| (p.name.clone(), procs::proc_cpu_s(p.pid(), hz).unwrap_or(f64::NAN))).collect();
+    let rss_kb_total = children.procs().iter().filter_map(|p| procs::rss_kb(p.pid())).sum::<u64>()
         + procs::rss_kb(std::process::id()).unwrap_or(0);
     let shm_bytes = procs::shm_bytes(run_id);
     let st = children.stop_all(Duration::from_secs(3));
     if !stalled {
         procs::check_statuses(&st)?;
     }
-    let latency = if stalled { None } else { Some(shared::latency::Latency::read(&latency_path)?) };
+    let latency = if stalled { None } else { Some(formation_ipc::latency::Latency::read(&latency_path)?) };
     Ok(Recorded {
         wall_s: wall,
         ticks: got,

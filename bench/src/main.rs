@@ -21,9 +21,9 @@ mod uds;
 
 use anyhow::Context;
 use clap::Parser;
+use formation_core::scenario::Scenario;
+use formation_ipc::messages::{CommandWire, LeaderState, MAX_ROBOTS, Measurement, Progress, Record, Scan, Truth};
 use roles::{RoleArgs, RoleKind};
-use shared::messages::{CommandWire, LeaderState, MAX_ROBOTS, Measurement, Progress, Record, Scan, Truth};
-use shared::scenario::Scenario;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -55,7 +55,7 @@ pub(crate) struct Cli {
     /// Scaling over `--followers-list`.
     #[arg(long)]
     pub(crate) scaling: bool,
-    /// The criterion micro-benchmarks (`cargo bench -p formation-shared`).
+    /// The criterion micro-benchmarks (`cargo bench -p formation-core -p formation-log`).
     #[arg(long)]
     pub(crate) micro: bool,
     /// Loop closure with f2 on another host: two `formation run --host` launchers on this
@@ -154,7 +154,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(kind) = cli.role {
         let name = format!("formation-bench {}", kind.as_str());
-        return shared::process::main_with(&name, || {
+        return formation_ipc::process::main_with(&name, || {
             let run_id = cli.run_id.clone().context("--role needs --run-id")?;
             roles::run(
                 kind,
@@ -169,7 +169,7 @@ fn main() -> ExitCode {
         });
     }
     if let Some(kind) = cli.uds_role {
-        return shared::process::main_with("formation-bench uds", || {
+        return formation_ipc::process::main_with("formation-bench uds", || {
             let dir = cli.uds_dir.clone().context("--uds-role needs --uds-dir")?;
             uds::role(
                 kind,

@@ -5,11 +5,11 @@
 use crate::real::{self, Mode, RealOutcome};
 use crate::{Cli, floor, micro, plot, uds};
 use anyhow::Context;
+use formation_core::scenario::Scenario;
+use formation_ipc::latency::{Latency, Percentiles};
+use formation_ipc::messages::MAX_ROBOTS;
 use serde::Serialize;
 use serde_json::{Value, json};
-use shared::latency::{Latency, Percentiles};
-use shared::messages::MAX_ROBOTS;
-use shared::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -148,7 +148,7 @@ fn percentiles_json(p: &Percentiles) -> Value {
 
 /// A scenario file of paper-part1 with `n` followers on a wedge behind the leader.
 pub fn wedge_scenario(n: usize) -> String {
-    shared::scenario::wedge("paper-part1", n, std::f64::consts::FRAC_PI_2)
+    formation_core::scenario::wedge("paper-part1", n, std::f64::consts::FRAC_PI_2)
 }
 
 /// A file removed when dropped.
@@ -400,7 +400,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
     }
 
     if plan.micro {
-        p.say("micro: cargo bench -p formation-shared --bench control --bench flightlog");
+        p.say("micro: cargo bench -p formation-core -p formation-log --bench control --bench flightlog");
         let m = micro::run(&bin_dir, plan.quick);
         if let Some(why) = &m.1 {
             p.say(&format!("micro: no figures: {why}"));

@@ -1,5 +1,5 @@
-//! `--micro`: the criterion benches of `formation-shared` (`benches/control.rs`,
-//! `benches/flightlog.rs`), run through `cargo bench` in the workspace this binary was built
+//! `--micro`: the criterion benches of `formation-core` (`benches/control.rs`) and `formation-log`
+//! (`benches/flightlog.rs`), run through `cargo bench` in the workspace this binary was built
 //! from, and their figures read back from criterion's `estimates.json` files.
 
 use serde_json::Value;
@@ -27,7 +27,7 @@ pub fn run(bin_dir: &Path, quick: bool) -> (BTreeMap<String, f64>, Option<String
 
 fn try_run(bin_dir: &Path, quick: bool) -> anyhow::Result<BTreeMap<String, f64>> {
     let ws = workspace();
-    for f in ["Cargo.toml", "shared/benches/control.rs", "shared/benches/flightlog.rs"] {
+    for f in ["Cargo.toml", "shared/core/benches/control.rs", "shared/log/benches/flightlog.rs"] {
         anyhow::ensure!(ws.join(f).exists(), "{} is missing (the sources are not here)", ws.join(f).display());
     }
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
@@ -40,7 +40,17 @@ fn try_run(bin_dir: &Path, quick: bool) -> anyhow::Result<BTreeMap<String, f64>>
     let (warm, measure) = if quick { ("0.5", "1") } else { ("1", "3") };
     let started = SystemTime::now();
     let mut cmd = Command::new(&cargo);
-    cmd.current_dir(&ws).args(["bench", "-p", "formation-shared", "--bench", "control", "--bench", "flightlog"]);
+    cmd.current_dir(&ws).args([
+        "bench",
+        "-p",
+        "formation-core",
+        "-p",
+        "formation-log",
+        "--bench",
+        "control",
+        "--bench",
+        "flightlog",
+    ]);
     cmd.args(["--", "--warm-up-time", warm, "--measurement-time", measure, "--noplot"]);
     if let Some(t) = &target {
         cmd.env("CARGO_TARGET_DIR", t);

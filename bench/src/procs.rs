@@ -1,157 +1,11 @@
-//! Child processes that are always reaped, and CPU time from `/proc/<pid>/stat` and
-//! `getrusage`.
+//! CPU time from `/proc/<pid>/stat` and `getrusage`, memory and shared memory in use, and the
+//! children of a process (the child processes themselves are `formation_ipc::children`).
 
 use anyhow::Context;
 use nix::sys::resource::{UsageWho, getrusage};
-use nix::sys::signal::{Signal, kill};
-use nix::unistd::Pid;
-use std::path::Path;
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::{Duration, Instant};
 
-/// One child process.
-#[derive(Debug)]
-pub struct Proc {
-    /// Its name in the run.
-    pub name: String,
-    /// The process.
-    pub child: Child,
-    /// Its exit status once reaped.
-    pub status: Option<ExitStatus>,
-}
-
-impl Proc {
-    /// Its process id.
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-}
-
-/// The children of one run. Dropping it terminates and reaps every one still running, so no
-/// child outlives a failed or panicking run.
-#[derive(Debug, Default)]
-pub struct Children {
-    /// The processes, in spawn order.
-    pub procs: Vec<Proc>,
-}
-
-impl Children {
-    /// Spawns `path` with `args` as `name`; stdin and stdout null, stderr inherited.
-    pub fn spawn(&mut self, name: &str, path: &Path, args: &[String]) -> anyhow::Result<()> {
-        self.spawn_with_env(name, path, args, &[])
-    }
-
-    /// [`Children::spawn`] with extra environment variables.
-    pub fn spawn_with_env(
-        &mut self,
-        name: &str,
-        path: &Path,
-        args: &[String],
-        env: &[(&str, &str)],
-    ) -> anyhow::Result<()> {
-        let child = Command::new(path)
-            .args(args)
-            .envs(env.iter().copied())
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .with_context(|| format!("starting {name} ({})", path.display()))?;
-        self.procs.push(Proc { name: name.to_string(), child, status: None });
-        Ok(())
-    }
-
-    /// The first child that has exited and not been reported yet, with its status.
-    pub fn exited(&mut self) -> Option<(String, ExitStatus)> {
-        for p in &mut self.procs {
-            if p.status.is_none() {
-                if let Ok(Some(st)) = p.child.try_wait() {
-                    p.status = Some(st);
-                    return Some((p.name.clone(), st));
-                }
-            }
-        }
-        None
-    }
-
-    /// Waits (blocking) for every child to end by itself; returns their statuses.
-    pub fn wait_all(&mut self) -> anyhow::Result<Vec<(String, ExitStatus)>> {
-        for p in &mut self.procs {
-            if p.status.is_none() {
-                p.status = Some(p.child.wait().with_context(|| format!("waiting for {}", p.name))?);
-            }
-        }
-        Ok(self.statuses())
-    }
-
-    /// Waits up to `grace` (checking every 2 ms, sleeping in between) for every child to end by
-    /// itself; then stops the rest as [`Children::stop_all`] does. Returns whether all ended by
-    /// themselves, and the statuses.
-    pub fn wait_all_for(&mut self, grace: Duration) -> (bool, Vec<(String, ExitStatus)>) {
-        let deadline = Instant::now() + grace;
-        let mut all = true;
-        for p in &mut self.procs {
-            while p.status.is_none() {
-                match p.child.try_wait() {
-                    Ok(Some(st)) => p.status = Some(st),
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
-                    _ => {
-                        all = false;
-                        break;
-                    }
-                }
-            }
-        }
-        (all, self.stop_all(Duration::from_secs(1)))
-    }
-
-    /// Sends SIGTERM to every running child, gives them `grace` to end (checking every 2 ms,
-    /// sleeping in between), SIGKILLs the rest, and reaps all.
-    pub fn stop_all(&mut self, grace: Duration) -> Vec<(String, ExitStatus)> {
-        for p in &self.procs {
-            if p.status.is_none() {
-                if let Ok(pid) = i32::try_from(p.pid()) {
-                    let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
-                }
-            }
-        }
-        let deadline = Instant::now() + grace;
-        for p in &mut self.procs {
-            while p.status.is_none() {
-                match p.child.try_wait() {
-                    Ok(Some(st)) => p.status = Some(st),
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
-                    _ => {
-                        let _ = p.child.kill();
-                        p.status = p.child.wait().ok();
-                        break;
-                    }
-                }
-            }
-        }
-        self.statuses()
-    }
-
-    fn statuses(&self) -> Vec<(String, ExitStatus)> {
-        self.procs.iter().filter_map(|p| p.status.map(|s| (p.name.clone(), s))).collect()
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        self.stop_all(Duration::from_secs(3));
-    }
-}
-
-/// Fails naming the first child that did not exit with status 0.
-pub fn check_statuses(st: &[(String, ExitStatus)]) -> anyhow::Result<()> {
-    match st.iter().find(|(_, s)| !s.success()) {
-        Some((name, s)) => anyhow::bail!("{name} ended with {s}"),
-        None => Ok(()),
-    }
-}
-
-pub use shared::process::{clock_ticks, parse_cpu_ticks};
+pub use formation_ipc::children::{Children, StartFailure, check_statuses, wait_until_ready};
+pub use formation_ipc::process::{clock_ticks, parse_cpu_ticks};
 
 /// The fields of a `/proc/<pid>/stat` line after the `(comm)`: index 0 is field 3 (state).
 fn stat_fields(line: &str) -> Option<Vec<&str>> {
@@ -245,7 +99,7 @@ pub fn rss_kb(pid: u32) -> Option<u64> {
 
 /// Total size of the run's files in `/dev/shm` (bytes): shared memory in use.
 pub fn shm_bytes(run_id: &str) -> u64 {
-    let pre = shared::transport::prefix(run_id);
+    let pre = formation_ipc::transport::prefix(run_id);
     std::fs::read_dir("/dev/shm").map_or(0, |rd| {
         rd.flatten()
             .filter(|e| e.file_name().to_string_lossy().starts_with(&pre))
@@ -258,6 +112,8 @@ pub fn shm_bytes(run_id: &str) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
+    use std::time::Duration;
 
     #[test]
     fn parses_stat_with_odd_comm() {
@@ -287,7 +143,7 @@ mod tests {
     fn children_are_found_and_reaped() {
         let mut c = Children::default();
         c.spawn("sleeper", Path::new("/bin/sleep"), &["30".to_string()]).unwrap();
-        let pid = c.procs[0].pid();
+        let pid = c.procs()[0].pid();
         assert!(children_of(std::process::id()).contains(&pid));
         let st = c.stop_all(Duration::from_secs(2));
         assert_eq!(st.len(), 1);

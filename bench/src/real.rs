@@ -34,7 +34,7 @@ pub struct RealOutcome {
     /// The run stopped making progress and was terminated; `ticks` is how far it got.
     pub stalled: bool,
     /// The plant's loop-closure latency (with `latency`, unless stalled).
-    pub latency: Option<shared::latency::Latency>,
+    pub latency: Option<formation_ipc::latency::Latency>,
     /// The largest sum of VmRSS of `formation` and its children seen in one sample (kB).
     pub rss_kb_total: u64,
     /// The largest total size of the run's /dev/shm files seen in one sample (bytes).
@@ -50,9 +50,9 @@ pub struct RealOutcome {
 #[derive(Debug, Clone)]
 pub struct RealtimeFigures {
     /// |actual tick period − T| of consecutive ticks (ns in the histogram).
-    pub period_error: shared::latency::Latency,
+    pub period_error: formation_ipc::latency::Latency,
     /// How late the plant woke after each deadline (ns in the histogram).
-    pub wakeup_late: shared::latency::Latency,
+    pub wakeup_late: formation_ipc::latency::Latency,
     /// Commands not there at their tick, summed over the robots (`summary.json`).
     pub deadline_misses: u64,
 }
@@ -77,11 +77,11 @@ impl Mode {
 
 /// The period error and wake-up lateness of every tick of the flight log at `path`.
 fn realtime_figures(path: &Path, deadline_misses: u64) -> anyhow::Result<RealtimeFigures> {
-    use shared::flightlog::LogRecord;
-    let log = shared::flightlog::read_log(path).with_context(|| format!("reading {}", path.display()))?;
+    use formation_log::flightlog::LogRecord;
+    let log = formation_log::flightlog::read_log(path).with_context(|| format!("reading {}", path.display()))?;
     let mut f = RealtimeFigures {
-        period_error: shared::latency::Latency::new(),
-        wakeup_late: shared::latency::Latency::new(),
+        period_error: formation_ipc::latency::Latency::new(),
+        wakeup_late: formation_ipc::latency::Latency::new(),
         deadline_misses,
     };
     let mut prev: Option<(u64, i64)> = None;
@@ -276,7 +276,7 @@ pub fn run(
     let t0 = Instant::now();
     let mut children = Children::default();
     children.spawn("formation", &formation, &args)?;
-    let pid = children.procs[0].pid();
+    let pid = children.procs()[0].pid();
     let (tx, rx) = mpsc::channel();
     let out = dir.0.clone();
     let sampler = std::thread::spawn(move || sample(pid, &out, stall, &rx));
@@ -333,7 +333,7 @@ pub fn run(
         _ => None,
     };
     let latency = match &wrapped {
-        Some(w) if !samples.stalled => Some(shared::latency::Latency::read(&w.histogram)?),
+        Some(w) if !samples.stalled => Some(formation_ipc::latency::Latency::read(&w.histogram)?),
         _ => None,
     };
     let rss_kb_total = samples.rss_kb_max;

@@ -10,7 +10,7 @@
 use crate::procs::Children;
 use crate::real::LatencyBinDir;
 use anyhow::Context;
-use shared::latency::{Latency, Percentiles};
+use formation_ipc::latency::{Latency, Percentiles};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -56,7 +56,7 @@ fn certificates(dir: &Path) -> anyhow::Result<()> {
 
 /// paper-part3, realtime, `seconds` long, f2 on host b, host a listening on `port`.
 pub fn scenario(seconds: f64, port: u16) -> anyhow::Result<String> {
-    let base = shared::scenario::embedded("paper-part3").context("paper-part3 is not embedded")?;
+    let base = formation_core::scenario::embedded("paper-part3").context("paper-part3 is not embedded")?;
     let mut t: toml::Table = base.parse()?;
     t.insert("duration".into(), toml::Value::Float(seconds));
     let mut timing = toml::Table::new();
@@ -119,7 +119,7 @@ mod tests {
     #[test]
     fn the_two_host_scenario_is_valid_and_puts_f2_on_b() {
         let text = super::scenario(5.0, 17000).unwrap();
-        let s = shared::scenario::Scenario::from_toml(&text, "bench remote", &[]).unwrap();
+        let s = formation_core::scenario::Scenario::from_toml(&text, "bench remote", &[]).unwrap();
         let h = s.hosts.unwrap();
         assert_eq!(h.host_of("f2"), Some("b"));
         assert_eq!(h.main_host(), "a");

@@ -1,6 +1,7 @@
-//! The role processes of the floor: the same nodes, services, ports, payloads and WaitSet
-//! pattern as `plant`, `obstacle-sensor`, `leader` and `follower` in lockstep, with the control
-//! work taken out. Each role copies the tick through and fills its payload trivially; every
+//! The role processes of the floor: the same nodes, services, ports, payloads and loops as
+//! `plant`, `obstacle-sensor`, `leader` and `follower` in lockstep, with the control work taken
+//! out. The sensor, leader and follower roles run on the real processes' harness
+//! (`formation_ipc::harness`: one trigger, the same latest-value reads, one watch timer). Each role copies the tick through and fills its payload trivially; every
 //! payload is still sent whole (same types, same sizes, same copies).
 //!
 //! Like the real processes, a role blocks in its WaitSet until SIGTERM (the plant stops ticking
@@ -8,13 +9,16 @@
 //! A role stopped before the last tick (a stalled run) says on stderr where it was.
 
 use anyhow::Context;
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetAttachmentId;
-use shared::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Progress, Record, RecordRow, Scan, Truth};
-use shared::transport::{
+use formation_ipc::harness::{self, Latest, Step};
+use formation_ipc::messages::{
+    CommandWire, LeaderEvents, LeaderState, Measurement, Progress, Record, RecordRow, Scan, Truth,
+};
+use formation_ipc::transport::{
     self, CommandOutlet, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Timer, Topic, announce_ready, command_subscriber,
     events,
 };
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetAttachmentId;
 
 /// What a role process is told on its command line.
 #[derive(Debug, Clone)]
@@ -69,10 +73,7 @@ pub fn run(kind: RoleKind, a: &RoleArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Robot names as the scenario gives them: `leader`, `f1`, `f2`, ….
-pub fn robot_names(followers: usize) -> Vec<String> {
-    std::iter::once("leader".to_string()).chain((1..=followers).map(|i| format!("f{i}"))).collect()
-}
+pub use formation_core::scenario::robot_names;
 
 /// Writes one line to stderr in one write, so the roles' lines do not interleave.
 fn say(line: String) {
@@ -119,8 +120,9 @@ impl PlantLoop {
         self.measurement.robots = self.robots as u32;
         self.truth.tick = self.k;
         self.truth.robots = self.robots as u32;
-        t.send(&self.truth)?;
+        // The measurement first, as the real plant: whoever the scan wakes finds it here.
         m.send(&self.measurement)?;
+        t.send(&self.truth)?;
         Ok(())
     }
 
@@ -223,7 +225,7 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     // wake-up drains every input and a 20 ms timer wakes the plant if one was lost.
     timer.every(std::time::Duration::from_millis(20))?;
     // Loop-closure latency, measured as in `plant --latency-histogram`.
-    let mut latency = a.latency_file.as_ref().map(|_| shared::latency::Latency::new());
+    let mut latency = a.latency_file.as_ref().map(|_| formation_ipc::latency::Latency::new());
     let mut published_ns = transport::now_ns();
     let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
@@ -272,109 +274,145 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     r
 }
 
+/// The real loops' pacing in lockstep: the leader's guard, the follower's poll, the sensor's
+/// poll, and the retry when the trigger came before the measurement.
+const LEADER_GUARD_NS: i64 = 50_000_000;
+const FOLLOWER_POLL_NS: i64 = 20_000_000;
+const SENSOR_POLL_NS: i64 = 50_000_000;
+const RETRY_NS: i64 = 1_000_000;
+
+/// The sensor role: a scan per new truth, on the real sensor's harness.
+struct SensorRole {
+    truth: Latest<Truth>,
+    out: Outlet<Scan>,
+    msg: Box<Scan>,
+    last: Option<u64>,
+}
+
+impl Step for SensorRole {
+    fn on_wake(&mut self, now: i64) -> anyhow::Result<i64> {
+        self.truth.refresh()?;
+        if let Some(t) = self.truth.get().filter(|t| self.last != Some(t.tick)) {
+            self.last = Some(t.tick);
+            self.msg.tick = t.tick;
+            self.msg.robots = t.robots;
+            self.out.send(&self.msg)?;
+        }
+        Ok(now + SENSOR_POLL_NS)
+    }
+}
+
 fn sensor(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "sensor")?;
-    let truth = Inlet::<Truth>::open(&node, &Topic::Truth)?;
+    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, Truth::ZERO)?;
     let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
     announce_ready(&node, Role::Sensor)?;
-    let ws = transport::waitset()?;
-    let _g = ws.attach_notification(&truth.listener).map_err(transport::err("attach truth"))?;
-    let mut t = Box::new(Truth::ZERO);
-    let mut msg = Box::new(Scan::ZERO);
-    let mut last: Option<u64> = None;
-    let r = serve(&ws, "sensor loop", |_| {
-        truth.drain_events()?;
-        if truth.latest(&mut t)? && last != Some(t.tick) {
-            last = Some(t.tick);
-            msg.tick = t.tick;
-            msg.robots = t.robots;
-            out.send(&msg)?;
-        }
-        Ok(())
-    });
-    if last != Some(a.ticks - 1) {
-        say(format!("[sensor] stopped before the end: last scan {last:?}"));
+    let mut role = SensorRole { truth, out, msg: Box::new(Scan::ZERO), last: None };
+    let r = harness::run("sensor loop", &wakes, transport::now_ns() + SENSOR_POLL_NS, &mut role);
+    if role.last != Some(a.ticks - 1) {
+        say(format!("[sensor] stopped before the end: last scan {:?}", role.last));
     }
     r
+}
+
+/// The leader role: woken by the scan, its tick once the measurement of the scan's tick is
+/// here; it copies the tick through.
+struct LeaderRole {
+    measurement: Latest<Measurement>,
+    scan: Latest<Scan>,
+    state_out: Outlet<LeaderState>,
+    command: CommandOutlet,
+    state: Box<LeaderState>,
+    followers: u32,
+    last: Option<u64>,
+}
+
+impl Step for LeaderRole {
+    fn on_wake(&mut self, now: i64) -> anyhow::Result<i64> {
+        self.measurement.refresh()?;
+        self.scan.refresh()?;
+        let (Some(m), Some(s)) = (self.measurement.get(), self.scan.get()) else { return Ok(now + LEADER_GUARD_NS) };
+        if self.last.is_some_and(|l| m.tick <= l) || s.tick != m.tick {
+            return Ok(if s.tick > m.tick { now + RETRY_NS } else { now + LEADER_GUARD_NS });
+        }
+        let k = m.tick;
+        self.last = Some(k);
+        self.state.tick = k;
+        self.state.followers = self.followers;
+        self.state.z = m.z[0];
+        self.state_out.send(&self.state)?;
+        self.command.send(&CommandWire { tick: k, ..CommandWire::zero(0) })?;
+        Ok(now + LEADER_GUARD_NS)
+    }
 }
 
 fn leader(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "leader")?;
-    let measurement = Inlet::<Measurement>::open(&node, &Topic::Measurement)?;
-    let scan = Inlet::<Scan>::open(&node, &Topic::Scan)?;
+    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
+    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, Scan::ZERO)?;
     let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader)?;
     // Opened like the real leader's; it sends only on IOAA/corrective ticks, the floor never.
     let _events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
     let command = CommandOutlet::open(&node, 0, "leader")?;
     announce_ready(&node, Role::Robot(0))?;
-
-    let ws = transport::waitset()?;
-    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
-    let _gs = ws.attach_notification(&scan.listener).map_err(transport::err("attach scan"))?;
-    let mut m = Box::new(Measurement::ZERO);
-    let mut s = Box::new(Scan::ZERO);
-    let (mut have_m, mut have_s) = (false, false);
-    let mut state = Box::new(LeaderState::ZERO);
-    let mut last: Option<u64> = None;
-    let followers = a.followers as u32;
-    let r = serve(&ws, "leader loop", |_| {
-        measurement.drain_events()?;
-        scan.drain_events()?;
-        have_m |= measurement.latest(&mut m)?;
-        have_s |= scan.latest(&mut s)?;
-        if !(have_m && have_s && m.tick == s.tick && last.is_none_or(|l| m.tick > l)) {
-            return Ok(());
-        }
-        let k = m.tick;
-        last = Some(k);
-        state.tick = k;
-        state.followers = followers;
-        state.z = m.z[0];
-        state_out.send(&state)?;
-        command.send(&CommandWire { tick: k, ..CommandWire::zero(0) })?;
-        Ok(())
-    });
-    if last != Some(a.ticks - 1) {
-        say(format!("[leader] stopped before the end: last tick {last:?}, measurement {}, scan {}", m.tick, s.tick));
+    let mut role = LeaderRole {
+        measurement,
+        scan,
+        state_out,
+        command,
+        state: Box::new(LeaderState::ZERO),
+        followers: a.followers as u32,
+        last: None,
+    };
+    let r = harness::run("leader loop", &wakes, transport::now_ns() + LEADER_GUARD_NS, &mut role);
+    if role.last != Some(a.ticks - 1) {
+        let (m, s) = (role.measurement.get().map(|m| m.tick), role.scan.get().map(|s| s.tick));
+        say(format!("[leader] stopped before the end: last tick {:?}, measurement {m:?}, scan {s:?}", role.last));
     }
     r
 }
 
-fn follower(a: &RoleArgs) -> anyhow::Result<()> {
-    anyhow::ensure!((1..=a.followers).contains(&a.index), "--index {}: followers are 1 to {}", a.index, a.followers);
-    let name = format!("f{}", a.index);
-    let config = transport::config(&a.run_id)?;
-    let node = transport::node(&config, &name)?;
-    let measurement = Inlet::<Measurement>::open(&node, &Topic::Measurement)?;
-    let leader = Inlet::<LeaderState>::open(&node, &Topic::Leader)?;
-    let command = CommandOutlet::open(&node, a.index, &name)?;
-    announce_ready(&node, Role::Robot(a.index))?;
+/// A follower role: woken by the leader's state, its tick once the measurement of that tick is
+/// here; it copies the tick through.
+struct FollowerRole {
+    measurement: Latest<Measurement>,
+    leader: Latest<LeaderState>,
+    command: CommandOutlet,
+    robot: u32,
+    last: Option<u64>,
+}
 
-    let ws = transport::waitset()?;
-    let _gm = ws.attach_notification(&measurement.listener).map_err(transport::err("attach measurement"))?;
-    let _gl = ws.attach_notification(&leader.listener).map_err(transport::err("attach leader"))?;
-    let mut m = Box::new(Measurement::ZERO);
-    let mut l = Box::new(LeaderState::ZERO);
-    let (mut have_m, mut have_l) = (false, false);
-    let mut last: Option<u64> = None;
-    let robot = a.index as u32;
-    let r = serve(&ws, "follower loop", |_| {
-        measurement.drain_events()?;
-        leader.drain_events()?;
-        have_m |= measurement.latest(&mut m)?;
-        have_l |= leader.latest(&mut l)?;
-        if !(have_m && have_l && m.tick == l.tick && last.is_none_or(|t| m.tick > t)) {
-            return Ok(());
+impl Step for FollowerRole {
+    fn on_wake(&mut self, now: i64) -> anyhow::Result<i64> {
+        self.measurement.refresh()?;
+        self.leader.refresh()?;
+        let (Some(m), Some(l)) = (self.measurement.get(), self.leader.get()) else { return Ok(now + FOLLOWER_POLL_NS) };
+        if self.last.is_some_and(|t| m.tick <= t) || l.tick != m.tick {
+            return Ok(if l.tick > m.tick { now + RETRY_NS } else { now + FOLLOWER_POLL_NS });
         }
         let k = m.tick;
-        last = Some(k);
-        command.send(&CommandWire { tick: k, ..CommandWire::zero(robot) })?;
-        Ok(())
-    });
-    if last != Some(a.ticks - 1) {
-        say(format!("[{name}] stopped before the end: last tick {last:?}, measurement {}, leader {}", m.tick, l.tick));
+        self.last = Some(k);
+        self.command.send(&CommandWire { tick: k, ..CommandWire::zero(self.robot) })?;
+        Ok(now + FOLLOWER_POLL_NS)
+    }
+}
+
+fn follower(a: &RoleArgs) -> anyhow::Result<()> {
+    anyhow::ensure!((1..=a.followers).contains(&a.index), "--index {}: followers are 1 to {}", a.index, a.followers);
+    let name = formation_core::scenario::robot_name(a.index);
+    let config = transport::config(&a.run_id)?;
+    let node = transport::node(&config, &name)?;
+    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
+    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, LeaderState::ZERO)?;
+    let command = CommandOutlet::open(&node, a.index, &name)?;
+    announce_ready(&node, Role::Robot(a.index))?;
+    let mut role = FollowerRole { measurement, leader, command, robot: a.index as u32, last: None };
+    let r = harness::run("follower loop", &wakes, transport::now_ns() + FOLLOWER_POLL_NS, &mut role);
+    if role.last != Some(a.ticks - 1) {
+        let (m, l) = (role.measurement.get().map(|m| m.tick), role.leader.get().map(|l| l.tick));
+        say(format!("[{name}] stopped before the end: last tick {:?}, measurement {m:?}, leader {l:?}", role.last));
     }
     r
 }

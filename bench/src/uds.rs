@@ -1,14 +1,14 @@
 //! The Unix-domain-socket baseline: the same chain (plant → sensor → leader → followers →
 //! plant, plant → recorder → plant) as separate processes, one stream socket per hop, blocking
-//! reads, each message bincode-encoded through `shared::codec` with a payload as large as the
+//! reads, each message bincode-encoded through `formation_log::codec` with a payload as large as the
 //! iceoryx2 one. No control work, as in the floor.
 
 use crate::procs::{self, Children};
 use anyhow::{Context, bail};
+use formation_ipc::latency::Latency;
+use formation_ipc::messages::{CommandWire, LeaderState, Measurement, Progress, Record, Scan, Truth};
+use formation_ipc::transport::RECORD_WINDOW;
 use serde::{Deserialize, Serialize};
-use shared::latency::Latency;
-use shared::messages::{CommandWire, LeaderState, Measurement, Progress, Record, Scan, Truth};
-use shared::transport::RECORD_WINDOW;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
@@ -102,7 +102,7 @@ fn accept(l: &UnixListener) -> anyhow::Result<UnixStream> {
 fn send(s: &mut UnixStream, m: &Msg, buf: &mut Vec<u8>) -> anyhow::Result<()> {
     buf.clear();
     buf.extend_from_slice(&[0; 4]);
-    let n = shared::codec::encode_into(m, buf)?;
+    let n = formation_log::codec::encode_into(m, buf)?;
     buf[..4].copy_from_slice(&u32::try_from(n)?.to_le_bytes());
     s.write_all(buf).context("send")?;
     Ok(())
@@ -118,7 +118,7 @@ fn recv(s: &mut UnixStream, buf: &mut Vec<u8>) -> anyhow::Result<Option<Msg>> {
     }
     buf.resize(u32::from_le_bytes(len) as usize, 0);
     s.read_exact(buf).context("receive")?;
-    Ok(Some(shared::codec::decode::<Msg>(buf)?.0))
+    Ok(Some(formation_log::codec::decode::<Msg>(buf)?.0))
 }
 
 /// Runs one role process.
@@ -247,7 +247,7 @@ pub fn run(exe: &Path, followers: usize, ticks: u64, n: usize, stall: Duration) 
     children.spawn("sensor", exe, &common(UdsRole::Sensor, 0))?;
     children.spawn("leader", exe, &common(UdsRole::Leader, 0))?;
     for i in 1..=followers {
-        children.spawn(&format!("f{i}"), exe, &common(UdsRole::Follower, i))?;
+        children.spawn(&formation_core::scenario::robot_name(i), exe, &common(UdsRole::Follower, i))?;
     }
     let mut progress = {
         let deadline = Instant::now() + CONNECT_TIMEOUT;

@@ -20,7 +20,7 @@ fn assert_clean(out: &str, expect: usize) {
     let ids = run_ids(out);
     assert_eq!(ids.len(), expect, "{out}");
     for id in ids {
-        assert!(shared::transport::namespace_files(&id).is_empty(), "namespace of {id} left behind");
+        assert!(formation_ipc::transport::namespace_files(&id).is_empty(), "namespace of {id} left behind");
         // No process of the run is left: none has the run id on its command line.
         for e in std::fs::read_dir("/proc").unwrap().flatten() {
             if let Ok(c) = std::fs::read(e.path().join("cmdline")) {

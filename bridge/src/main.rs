@@ -1,4 +1,4 @@
-//! `formation-bridge`: one per host of a multi-host run (`[hosts]`, see `shared::hosts`).
+//! `formation-bridge`: one per host of a multi-host run (`[hosts]`, see `formation_core::hosts`).
 //!
 //! It subscribes, on this host's iceoryx2, to the topics published here that another host reads
 //! and puts them on Zenoh under `formation/<run id>/<topic>`; it publishes, on this host's
@@ -13,17 +13,17 @@
 //! remote process and bridge that comes and goes. When the main host's bridge ends (the run is
 //! over) it puts `formation/<run>/done` and every other bridge exits with status 0.
 //!
-//! Every sample from Zenoh is checked (`shared::remote::decode`: size, decode, version, run id,
+//! Every sample from Zenoh is checked (`formation_ipc::remote::decode`: size, decode, version, run id,
 //! key, content) before it reaches shared memory; rejects are dropped and counted, and the
 //! counts are written with `--stats FILE` at exit.
 
 use anyhow::Context;
 use clap::Parser;
+use formation_core::hosts::{Hosts, local_run_id};
+use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
+use formation_ipc::remote::{self, DropReason, Remote};
+use formation_ipc::transport::{self, CommandOutlet, Inlet, Ipc, Outlet, Role, Timer, Topic, Wakeup, events};
 use iceoryx2::prelude::*;
-use shared::hosts::{Hosts, local_run_id};
-use shared::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
-use shared::remote::{self, DropReason, Remote};
-use shared::transport::{self, CommandOutlet, Inlet, Ipc, Outlet, Role, Timer, Topic, Wakeup, events};
 use std::collections::{BTreeMap, VecDeque};
 use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
@@ -56,7 +56,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    shared::process::main_with(&format!("bridge-{}", args.host), || run(&args))
+    formation_ipc::process::main_with(&format!("bridge-{}", args.host), || run(&args))
 }
 
 /// The Zenoh configuration of `host`: peer mode, its endpoints, TLS with mutual
@@ -146,14 +146,14 @@ enum Arrival {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     transport::check_run_id(&args.run_id)?;
-    let scenario = shared::scenario::Scenario::load(&args.scenario, &[])?;
+    let scenario = formation_core::scenario::Scenario::load(&args.scenario, &[])?;
     let hosts = scenario.hosts.clone().context("the scenario has no [hosts] section")?;
     let host = hosts.host(&args.host).map_err(anyhow::Error::msg)?.clone();
     let run_id = args.run_id.as_str();
     let local = local_run_id(run_id, &args.host);
     transport::check_run_id(&local).with_context(|| format!("run id {run_id} with host {}", args.host))?;
     let robots = scenario.robot_names();
-    let routes = hosts.routes(&args.host, &robots);
+    let routes = formation_ipc::routes::routes(&hosts, &args.host, &robots);
     let main_host = hosts.main_host().to_string();
     let is_main = main_host == args.host;
 
@@ -445,7 +445,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         };
         match step() {
             Ok(()) if done => CallbackProgression::Stop,
-            r => shared::process::keep_going(r, &mut failure),
+            r => formation_ipc::process::keep_going(r, &mut failure),
         }
     })
     .map_err(transport::err("bridge loop"));

@@ -2,8 +2,8 @@
 //! document, or to an MCAP file (see [`crate::mcap_export`]), as far as the log is readable.
 
 use anyhow::Context;
-use shared::flightlog::{self, EndRecord, LogDamage, LogRecord};
-use shared::record::Summary;
+use formation_core::record::Summary;
+use formation_log::flightlog::{self, EndRecord, LogDamage, LogRecord};
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};

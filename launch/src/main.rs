@@ -2,7 +2,6 @@
 //! one process (`sim`), reads flight logs back (`export`), draws a run's figures (`plot`), lists
 //! and prints the embedded scenarios (`scenarios`).
 
-mod children;
 mod export;
 mod mcap_export;
 mod plot;
@@ -13,8 +12,8 @@ mod top;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use shared::scenario::{EMBEDDED, Scenario, ScenarioError, TimingMode};
-use shared::sim::Simulation;
+use formation_core::scenario::{EMBEDDED, Scenario, ScenarioError, TimingMode};
+use formation_core::sim::Simulation;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -277,8 +276,8 @@ impl From<ScenarioError> for BadInput {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    shared::process::quiet_iceoryx();
-    shared::process::init_logging("formation");
+    formation_ipc::process::quiet_iceoryx();
+    formation_ipc::process::init_logging("formation");
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -305,7 +304,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 s.revalidate(&format!("{scenario} with --mode")).map_err(BadInput::from)?;
             }
             if let Some(id) = &run_id {
-                shared::transport::check_run_id(id).map_err(|e| BadInput(format!("--run-id: {e}")))?;
+                formation_ipc::transport::check_run_id(id).map_err(|e| BadInput(format!("--run-id: {e}")))?;
             }
             if let Some(h) = &host {
                 let hosts = s
@@ -313,8 +312,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     .as_ref()
                     .ok_or_else(|| BadInput(format!("--host {h}: {scenario} has no [hosts] section")))?;
                 hosts.host(h).map_err(|e| BadInput(format!("--host: {e}")))?;
-                let local = shared::hosts::local_run_id(run_id.as_deref().unwrap_or_default(), h);
-                shared::transport::check_run_id(&local)
+                let local = formation_core::hosts::local_run_id(run_id.as_deref().unwrap_or_default(), h);
+                formation_ipc::transport::check_run_id(&local)
                     .map_err(|e| BadInput(format!("--run-id with --host {h}: together they name `{local}`: {e}")))?;
             }
             if !(startup_timeout.is_finite() && startup_timeout > 0.0) {
@@ -372,23 +371,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ))
                 .into());
             }
-            if count == 0 || per_field == 0 || per_field > shared::sensor::MAX_OBSTACLES {
+            if count == 0 || per_field == 0 || per_field > formation_core::sensor::MAX_OBSTACLES {
                 return Err(BadInput(format!(
                     "--count {count} --per-field {per_field}: need at least one field of 1 to {} obstacles",
-                    shared::sensor::MAX_OBSTACLES
+                    formation_core::sensor::MAX_OBSTACLES
                 ))
                 .into());
             }
             if !(spread.is_finite() && spread >= 0.0) {
                 return Err(BadInput(format!("--spread {spread}: must be a distance >= 0")).into());
             }
-            use shared::scenario::SafetyMode;
+            use formation_core::scenario::SafetyMode;
             let modes = match mode {
                 None => vec![SafetyMode::Paper, SafetyMode::Filter],
                 Some(SweepMode::Paper) => vec![SafetyMode::Paper],
                 Some(SweepMode::Filter) => vec![SafetyMode::Filter],
             };
-            let cfg = shared::sweep::SweepConfig {
+            let cfg = formation_core::sweep::SweepConfig {
                 base,
                 count,
                 seed,
@@ -399,7 +398,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 clear_tail,
             };
             let bar = progress::bar("sweep", "runs", (cfg.count * cfg.modes.len()) as u64, quiet);
-            let report = shared::sweep::run_sweep(&cfg, &|done, total| {
+            let report = formation_core::sweep::run_sweep(&cfg, &|done, total| {
                 if let Some(bar) = &bar {
                     bar.set_length(total as u64);
                     bar.set_position(done as u64);
@@ -452,7 +451,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Scenarios { action: Some(ScenariosAction::Show { name }) } => {
-            let text = shared::scenario::embedded(&name).ok_or_else(|| {
+            let text = formation_core::scenario::embedded(&name).ok_or_else(|| {
                 BadInput(format!(
                     "no embedded scenario `{name}` (embedded: {})",
                     EMBEDDED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
@@ -467,8 +466,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 /// Re-runs the worst field of the sweep's last mode with `sim`'s output into
 /// `<path without extension>-run/` and copies its trajectories figure to `path`.
 fn worst_field_figure(
-    cfg: &shared::sweep::SweepConfig,
-    report: &shared::sweep::SweepReport,
+    cfg: &formation_core::sweep::SweepConfig,
+    report: &formation_core::sweep::SweepReport,
     path: &std::path::Path,
     quiet: bool,
 ) -> anyhow::Result<()> {
@@ -477,7 +476,7 @@ fn worst_field_figure(
     let obstacles = report.field_obstacles(field).unwrap_or_default();
     let mut scenario = cfg.base.clone();
     scenario.safety.mode = mode.mode;
-    scenario.obstacles = obstacles.iter().map(|o| shared::scenario::Obstacle { position: *o }).collect();
+    scenario.obstacles = obstacles.iter().map(|o| formation_core::scenario::Obstacle { position: *o }).collect();
     scenario.name = format!("{} field {field} (seed {})", cfg.base.name, cfg.seed);
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "worst".to_string());
     let dir = path.with_file_name(format!("{stem}-run"));
@@ -492,7 +491,7 @@ fn worst_field_figure(
             "worst field {field} ({}: deviation {:.3} m after {} s): {} (run in {})",
             mode.mode.as_str(),
             mode.worst_deviation_after_5s,
-            shared::sweep::JUDGED_FROM,
+            formation_core::sweep::JUDGED_FROM,
             path.display(),
             dir.display()
         );

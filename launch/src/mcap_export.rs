@@ -13,11 +13,11 @@
 //! * `/obstacles`: the scenario's obstacle positions, once, at t = 0.
 
 use anyhow::Context;
+use formation_core::scenario::Scenario;
+use formation_log::flightlog::{LogContents, LogRecord};
 use mcap::records::MessageHeader;
 use serde::Serialize;
 use serde_json::json;
-use shared::flightlog::{LogContents, LogRecord};
-use shared::scenario::Scenario;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;

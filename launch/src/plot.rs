@@ -13,15 +13,15 @@
 
 use ab_glyph::{Font, FontRef, PxScale, ScaleFont, point};
 use anyhow::{Context, anyhow, bail};
+use formation_core::angle::wrap;
+use formation_core::record::{CSV_HEADER, SETTLE_THRESHOLD};
+use formation_core::scenario::Scenario;
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::BoldPoints;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::Deserialize;
-use shared::angle::wrap;
-use shared::record::{CSV_HEADER, SETTLE_THRESHOLD};
-use shared::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};

@@ -2,9 +2,9 @@
 //! from the flight log (the same files `formation sim` writes), plus the run's timing.
 
 use anyhow::Context;
+use formation_core::scenario::{Scenario, TimingMode};
+use formation_log::flightlog::{LogContents, LogRecord, export_csv, read_log};
 use serde::Serialize;
-use shared::flightlog::{LogContents, LogRecord, export_csv, read_log};
-use shared::scenario::{Scenario, TimingMode};
 use std::path::Path;
 
 /// Percentiles of a set of microsecond values.
@@ -43,6 +43,10 @@ pub struct Timing {
     pub deadline_misses: std::collections::BTreeMap<String, u64>,
     /// Commands the plant rejected per robot (non-finite or beyond the limits).
     pub rejected_commands: std::collections::BTreeMap<String, u64>,
+    /// The longest run of consecutive deadline misses of each robot while it was alive: a run
+    /// of misses that ended with the plant losing the robot (a dead or stopped process) is its
+    /// own fault and not counted. While the plant is down there are no ticks, so no misses.
+    pub longest_miss_streak: std::collections::BTreeMap<String, u64>,
     /// Ticks each robot spent lost (braked by the plant).
     pub lost_ticks: std::collections::BTreeMap<String, u64>,
     /// |actual tick period − T| in µs (realtime).
@@ -59,12 +63,29 @@ pub struct Timing {
     pub cpu_percent_of_one_core: f64,
 }
 
+/// One tick of the miss streaks, (current, longest) per robot: a miss lengthens the current
+/// streak, a tick on time ends it, a loss drops it (the robot's own fault).
+fn streak_step(streaks: &mut [(u64, u64)], missed: &[u16], lost: &[u16]) {
+    for (r, (cur, best)) in streaks.iter_mut().enumerate() {
+        let r = r as u16;
+        if lost.contains(&r) {
+            *cur = 0;
+        } else if missed.contains(&r) {
+            *cur += 1;
+        } else {
+            *best = (*best).max(std::mem::take(cur));
+        }
+    }
+}
+
 /// Timing of the run in `log`.
 pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, f64)>) -> Timing {
     let names = log.header.as_ref().map(|h| h.robots.clone()).unwrap_or_default();
     let mut misses = vec![0u64; names.len()];
     let mut rejected = vec![0u64; names.len()];
     let mut lost_ticks = vec![0u64; names.len()];
+    // (current streak, longest streak) per robot.
+    let mut streaks = vec![(0u64, 0u64); names.len()];
     let mut late = Vec::new();
     let mut jitter = Vec::new();
     let mut prev: Option<(u64, i64)> = None;
@@ -83,6 +104,7 @@ pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, 
                         }
                     }
                 }
+                streak_step(&mut streaks, &t.missed, &t.lost);
                 if let Some(e) = t.period_error_ns {
                     late.push(e as f64 / 1e3);
                     if let Some((pk, pe)) = prev {
@@ -106,6 +128,7 @@ pub fn timing(log: &LogContents, mode: TimingMode, lost: u64, cpu: Vec<(String, 
         lost_records: lost,
         deadline_misses: names.iter().cloned().zip(misses).collect(),
         rejected_commands: names.iter().cloned().zip(rejected).collect(),
+        longest_miss_streak: names.iter().cloned().zip(streaks.iter().map(|(c, b)| *b.max(c))).collect(),
         lost_ticks: names.into_iter().zip(lost_ticks).collect(),
         period_jitter_us: percentiles(&mut jitter),
         wakeup_latency_us: percentiles(&mut late),
@@ -135,7 +158,7 @@ pub fn write_run_outputs(
         json["run_id"] = run_id.into();
     }
     json["timing"] = serde_json::to_value(&timing).context("encoding timing")?;
-    let faults = shared::flightlog::fault_summaries(&log);
+    let faults = formation_log::flightlog::fault_summaries(&log);
     json["faults"] = serde_json::to_value(&faults).context("encoding faults")?;
     let path = dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json).context("encoding summary")? + "\n")
@@ -166,4 +189,23 @@ pub fn write_run_outputs(
         println!("wrote {}", dir.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_miss_streak_counts_while_alive_and_not_when_it_ends_in_a_loss() {
+        let mut st = vec![(0, 0); 2];
+        // Robot 0: two misses, on time, one miss (end). Robot 1: three misses then lost
+        // (killed), back, one miss.
+        let ticks: [(&[u16], &[u16]); 7] =
+            [(&[0, 1], &[]), (&[0, 1], &[]), (&[1], &[]), (&[1], &[1]), (&[], &[1]), (&[1], &[]), (&[0], &[])];
+        for (m, l) in ticks {
+            streak_step(&mut st, m, l);
+        }
+        let longest: Vec<u64> = st.iter().map(|(c, b)| *b.max(c)).collect();
+        assert_eq!(longest, [2, 1]);
+    }
 }

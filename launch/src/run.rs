@@ -1,21 +1,27 @@
 //! `formation run`: the whole system as separate processes over iceoryx2.
 
-use crate::children::Children;
 use anyhow::{Context, bail};
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
-use nix::sys::signal::Signal;
-use shared::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultTarget, FaultTime};
-use shared::flightlog::{
+use formation_core::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultTarget, FaultTime};
+use formation_core::scenario::Scenario;
+use formation_ipc::children::{Children, StartFailure, wait_until_ready};
+use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
+use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use formation_log::flightlog::{
     CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord,
     TickFrame,
 };
-use shared::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
-use shared::scenario::Scenario;
-use shared::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use nix::sys::signal::Signal;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+
+/// Where the process binaries are: next to the running `formation`.
+fn bin_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the formation binary")?;
+    exe.parent().map(Path::to_path_buf).context("the formation binary has no directory")
+}
 
 /// What `formation run` was asked to do.
 #[derive(Debug, Clone)]
@@ -129,7 +135,7 @@ const CRASH_LOOP: Duration = Duration::from_secs(1);
 
 /// What the launcher does about faults: injects them, notices failed children, restarts them.
 struct Supervisor {
-    policy: shared::faults::Supervision,
+    policy: formation_core::faults::Supervision,
     injections: Vec<(Fault, f64)>,
     restarts: std::collections::HashMap<String, u32>,
     pending: Vec<(String, Instant)>,
@@ -249,7 +255,7 @@ impl Supervisor {
         for (name, _) in due {
             transport::reap_dead_nodes(config);
             let (bin, args) = program(self, &name)?;
-            children.spawn(&name, bin, &args)?;
+            children.spawn(&name, &bin_dir()?.join(bin), &args)?;
             self.started.insert(name.clone(), Instant::now());
             tracing::info!("t = {t:.2} s: restarted {name}");
             self.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
@@ -262,7 +268,8 @@ impl Supervisor {
         tracing::warn!("t = {t:.2} s: {name} ended ({status})");
         self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
         let n = self.restarts.entry(name.to_string()).or_default();
-        let restart = self.policy.restart == shared::faults::RestartPolicy::OnFailure && *n < self.policy.max_restarts;
+        let restart =
+            self.policy.restart == formation_core::faults::RestartPolicy::OnFailure && *n < self.policy.max_restarts;
         if name == "plant" && !restart {
             bail!("the plant ended at t = {t:.2} s ({status}); the run cannot go on without it");
         }
@@ -299,7 +306,7 @@ pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
         (None, _) => None,
     };
     let run_id = match &place {
-        Some(p) => shared::hosts::local_run_id(&global_id, &p.host),
+        Some(p) => formation_core::hosts::local_run_id(&global_id, &p.host),
         None => global_id.clone(),
     };
     transport::check_run_id(&run_id)?;
@@ -360,8 +367,7 @@ fn record_run(
         v
     };
     let mut sup = Supervisor::new(scenario)?;
-    let mut children = Children::default();
-    children.log_dir = Some(dir.join("logs"));
+    let mut children = Children::prefixed(Some(dir.join("logs")));
     let here = |p: &str| place.is_none_or(|pl| pl.processes.iter().any(|x| x == p));
     let bridge_name = place.map(|p| format!("bridge-{}", p.host));
     // The binary and arguments of each process (also for restarts).
@@ -408,12 +414,12 @@ fn record_run(
         .chain(names.iter().enumerate().map(|(i, n)| (n.clone(), Role::Robot(i))));
     if let Some(b) = &bridge_name {
         let (bin, args) = program(&sup, b, false);
-        children.spawn(b, bin, &args)?;
+        children.spawn(b, &bin_dir()?.join(bin), &args)?;
     }
     for (name, role) in roles {
         if here(&name) {
             let (bin, args) = program(&sup, &name, false);
-            children.spawn(&name, bin, &args)?;
+            children.spawn(&name, &bin_dir()?.join(bin), &args)?;
         }
         if waits_for(&name) {
             expected.push((ready_id(role), name));
@@ -421,69 +427,38 @@ fn record_run(
     }
 
     // Wait until every process has opened its ports.
-    let ws = transport::waitset()?;
-    {
-        let g_ready = ws.attach_notification(&ready).map_err(transport::err("attach ready"))?;
-        let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
-        timer.every(Duration::from_millis(20))?;
-        let deadline = Instant::now() + startup_timeout;
-        let mut failure: Option<String> = None;
-        let r = transport::wait_and_process(&ws, |id| {
-            // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
-            // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
-            // again (../shared/SPEC.md §9). It is drained on every timer tick too.
-            if id.has_event_from(&g_ready) || id.has_event_from(&g_timer) {
-                let _ = ready.try_wait(|e| expected.retain(|(x, _)| *x != e.id));
+    let started = wait_until_ready(&ready, &timer, &mut children, &mut expected, startup_timeout)?;
+    if let Err(why) = started {
+        let f = match why {
+            StartFailure::Exited { name, status } => format!("{name} exited during start-up ({status})"),
+            StartFailure::Interrupted => "interrupted during start-up".to_string(),
+            StartFailure::Missing(missing) => {
+                // Remote ones: say where they should be and what to check.
+                let remote: Vec<String> = match (place, &scenario.hosts) {
+                    (Some(_), Some(hosts)) => missing
+                        .iter()
+                        .filter(|m| !here(m))
+                        .filter_map(|m| hosts.host_of(m).map(|h| format!("{m} on host {h}")))
+                        .collect(),
+                    _ => Vec::new(),
+                };
+                let hint = if remote.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " ({}: is `formation run ... --host HOST --run-id {}` running there, can its bridge \
+                         reach this one, and is its certificate signed by the run's CA?)",
+                        remote.join(", "),
+                        place.map_or("", |p| p.run_id.as_str())
+                    )
+                };
+                format!("{} did not come up within {:.1} s{hint}", missing.join(", "), startup_timeout.as_secs_f64())
             }
-            if id.has_event_from(&g_timer) {
-                timer.ack();
-                if let Some((name, st)) = children.exited() {
-                    failure = Some(format!("{name} exited during start-up ({st})"));
-                } else if Instant::now() > deadline {
-                    let missing: Vec<&str> = expected.iter().map(|(_, n)| n.as_str()).collect();
-                    // Remote ones: say where they should be and what to check.
-                    let remote: Vec<String> = match (place, &scenario.hosts) {
-                        (Some(_), Some(hosts)) => missing
-                            .iter()
-                            .filter(|m| !here(m))
-                            .filter_map(|m| hosts.host_of(m).map(|h| format!("{m} on host {h}")))
-                            .collect(),
-                        _ => Vec::new(),
-                    };
-                    let hint = if remote.is_empty() {
-                        String::new()
-                    } else {
-                        format!(
-                            " ({}: is `formation run ... --host HOST --run-id {}` running there, can its bridge \
-                             reach this one, and is its certificate signed by the run's CA?)",
-                            remote.join(", "),
-                            place.map_or("", |p| p.run_id.as_str())
-                        )
-                    };
-                    failure = Some(format!(
-                        "{} did not come up within {:.1} s{hint}",
-                        missing.join(", "),
-                        startup_timeout.as_secs_f64()
-                    ));
-                }
-            }
-            if expected.is_empty() || failure.is_some() {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
-        })
-        .map_err(transport::err("waiting for the processes"))?;
-        drop((g_ready, g_timer));
-        if let Some(f) = failure {
-            children.stop_all(Duration::from_secs(2));
-            bail!("run {run_id}: {f}");
-        }
-        if !matches!(r, WaitSetRunResult::StopRequest) {
-            children.stop_all(Duration::from_secs(2));
-            bail!("run {run_id}: interrupted during start-up");
-        }
+        };
+        children.stop_all(Duration::from_secs(2));
+        bail!("run {run_id}: {f}");
     }
+    let ws = transport::waitset()?;
 
     if let Some(pl) = place.filter(|p| !p.main) {
         return host_loop(

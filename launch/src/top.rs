@@ -3,15 +3,15 @@
 //! 100 Hz loop does not notice it).
 
 use anyhow::{Context, bail};
+use formation_core::ioaa::IoaaMode;
+use formation_ipc::messages::{LeaderState, MAX_ROBOTS, Record};
+use formation_ipc::transport::{self, Inlet, Timer, Topic};
 use iceoryx2::prelude::*;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Paragraph, Row, Table};
-use shared::ioaa::IoaaMode;
-use shared::messages::{LeaderState, MAX_ROBOTS, Record};
-use shared::transport::{self, Inlet, Timer, Topic};
 use std::time::{Duration, Instant};
 
 /// What the view shows, gathered from the run's services.
@@ -41,7 +41,7 @@ impl TopState {
     fn absorb(&mut self, r: &Record) {
         let n = (r.robots as usize).min(MAX_ROBOTS);
         if self.names.len() != n {
-            self.names = std::iter::once("leader".to_string()).chain((1..n).map(|i| format!("f{i}"))).collect();
+            self.names = formation_core::scenario::robot_names(n.saturating_sub(1));
             self.misses = vec![0; n];
             self.rejected = vec![0; n];
             self.lost_ticks = vec![0; n];

@@ -2,11 +2,12 @@
 //! s_ob of every robot for every obstacle within d_l (IOAA Step 1), published each tick.
 
 use clap::Parser;
-use shared::messages::{Scan, Truth};
-use shared::model::Pose;
-use shared::process::{RunArgs, main_with};
-use shared::sensor::scan;
-use shared::transport::{self, Inlet, Outlet, Role, Topic, announce_ready};
+use formation_core::model::Pose;
+use formation_core::sensor::scan;
+use formation_ipc::harness::{self, Latest, Step};
+use formation_ipc::messages::{Scan, Truth};
+use formation_ipc::process::{RunArgs, main_with};
+use formation_ipc::transport::{self, Outlet, Role, Topic, announce_ready};
 use std::process::ExitCode;
 
 /// The obstacle sensor of a formation run.
@@ -27,49 +28,53 @@ fn main() -> ExitCode {
     main_with("obstacle-sensor", || run(&args))
 }
 
+/// iceoryx2 0.10 can lose a notification under load: a look at the truth at least this often
+/// bounds the cost of one.
+const POLL_NS: i64 = 50_000_000;
+
+/// The sensor's work at a wake-up: a scan of every robot for each new truth.
+struct Sensor {
+    truth: Latest<Truth>,
+    out: Outlet<Scan>,
+    obstacles: Vec<nalgebra::Vector2<f64>>,
+    d_l: f64,
+    msg: Box<Scan>,
+    readings: Vec<formation_core::sensor::ObstacleReading>,
+    last: Option<u64>,
+}
+
+impl Step for Sensor {
+    fn on_wake(&mut self, now_ns: i64) -> anyhow::Result<i64> {
+        self.truth.refresh()?;
+        if let Some(t) = self.truth.get().filter(|t| self.last != Some(t.tick)) {
+            self.last = Some(t.tick);
+            self.msg.tick = t.tick;
+            self.msg.robots = t.robots;
+            for r in 0..t.robots as usize {
+                scan(&Pose::from(t.s[r]), &self.obstacles, self.d_l, &mut self.readings);
+                self.msg.set(r, &self.readings);
+            }
+            self.out.send(&self.msg)?;
+        }
+        Ok(now_ns + POLL_NS)
+    }
+}
+
 fn run(args: &Args) -> anyhow::Result<()> {
     let scenario = args.run.scenario()?;
-    let obstacles = scenario.obstacle_points();
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "sensor")?;
-    let truth = Inlet::<Truth>::open(&node, &Topic::Truth)?;
+    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, Truth::ZERO)?;
     let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
     announce_ready(&node, Role::Sensor)?;
-    let ws = transport::waitset()?;
-    let g = ws.attach_notification(&truth.listener).map_err(transport::err("attach truth"))?;
-    // iceoryx2 0.10 can lose a notification under load: a slow poll of the inputs bounds the
-    // cost of one to 50 ms.
-    let poll = transport::Timer::new()?;
-    poll.every(std::time::Duration::from_millis(50))?;
-    let gp = ws.attach_notification(&poll).map_err(transport::err("attach poll timer"))?;
-    let mut t = Box::new(Truth::ZERO);
-    let mut msg = Box::new(Scan::ZERO);
-    let mut readings = Vec::new();
-    let mut last: Option<u64> = None;
-    let mut failure = None;
-    transport::wait_and_process(&ws, |id| {
-        let mut step = || -> anyhow::Result<()> {
-            // Only what fired is acknowledged; the input is read on every wake-up all the same.
-            if id.has_event_from(&gp) {
-                poll.ack();
-            }
-            if id.has_event_from(&g) {
-                truth.drain_events()?;
-            }
-            if truth.latest(&mut t)? && last != Some(t.tick) {
-                last = Some(t.tick);
-                msg.tick = t.tick;
-                msg.robots = t.robots;
-                for r in 0..t.robots as usize {
-                    scan(&Pose::from(t.s[r]), &obstacles, scenario.ioaa.d_l, &mut readings);
-                    msg.set(r, &readings);
-                }
-                out.send(&msg)?;
-            }
-            Ok(())
-        };
-        shared::process::keep_going(step(), &mut failure)
-    })
-    .map_err(transport::err("sensor loop"))?;
-    failure.map_or(Ok(()), Err)
+    let mut sensor = Sensor {
+        truth,
+        out,
+        obstacles: scenario.obstacle_points(),
+        d_l: scenario.ioaa.d_l,
+        msg: Box::new(Scan::ZERO),
+        readings: Vec::new(),
+        last: None,
+    };
+    harness::run("sensor loop", &wakes, transport::now_ns() + POLL_NS, &mut sensor)
 }

@@ -4,15 +4,15 @@
 
 use anyhow::Context;
 use clap::Parser;
-use iceoryx2::prelude::*;
-use shared::messages::{CommandWire, MAX_ROBOTS, Measurement, Progress, Record, RecordRow, Truth};
-use shared::model::{Command, Pose};
-use shared::plant::Plant;
-use shared::process::{RunArgs, main_with};
-use shared::scenario::{Limits, Scenario, TimingMode};
-use shared::transport::{
+use formation_core::model::{Command, Pose};
+use formation_core::plant::{Arrival, Plant, Punctuality};
+use formation_core::scenario::{Limits, Scenario, TimingMode};
+use formation_ipc::messages::{CommandWire, MAX_ROBOTS, Measurement, Progress, Record, RecordRow, Truth};
+use formation_ipc::process::{RunArgs, main_with};
+use formation_ipc::transport::{
     self, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Timer, Topic, announce_ready, command_subscriber, events,
 };
+use iceoryx2::prelude::*;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -21,7 +21,9 @@ use std::time::{Duration, Instant};
 /// It integrates eq. (1) for every robot of the scenario at T_c = `period`. In lockstep it waits
 /// for every robot's command of tick k before integrating (as fast as the machine allows); in
 /// realtime it ticks on absolute timerfd deadlines and a command missing at the tick is a
-/// deadline miss (the last command is held).
+/// deadline miss: the robot's newest command is applied (one that came late, after its own
+/// tick, goes on at the next); a robot with nothing new for 3 ticks, or none on time for 10, is
+/// braked until it is on time again.
 ///
 /// `formation run` starts it. To start it by hand against a run id (e.g. with your own
 /// controllers): `plant --run-id ID --scenario runs/ID/scenario.toml --no-wait`.
@@ -39,7 +41,7 @@ struct Args {
     resume_from: Option<std::path::PathBuf>,
     /// Measure the loop-closure latency of every tick (from publishing tick k's measurements
     /// until every robot's command of tick k is in) and write it as JSON (the percentiles and
-    /// the HDR histogram's buckets, `shared::latency`) after the last tick. Lockstep and
+    /// the HDR histogram's buckets, `formation_ipc::latency`) after the last tick. Lockstep and
     /// realtime (there, a tick whose commands are not all in before its deadline has no
     /// sample: it is a deadline miss). For benchmarks (`formation bench`); `formation run`
     /// does not pass it.
@@ -52,8 +54,6 @@ fn main() -> ExitCode {
     main_with("plant", || run(&args))
 }
 
-/// Realtime: consecutive missed deadlines after which a robot counts as lost (30 ms at 100 Hz).
-const LOST_AFTER_MISSES: u32 = 3;
 /// Lockstep: how long the plant waits for a robot's command before it counts as lost.
 const LOCKSTEP_STALL: Duration = Duration::from_secs(1);
 /// How often the plant's watchdog wakes.
@@ -67,7 +67,7 @@ struct Loop {
     limits: Limits,
     names: Vec<String>,
     lost: Vec<bool>,
-    misses: Vec<u32>,
+    punctuality: Vec<Punctuality>,
     waiting_since: Instant,
     mode: TimingMode,
     period_ns: i64,
@@ -76,6 +76,9 @@ struct Loop {
     robots: usize,
     latest: Vec<Option<CommandWire>>,
     applied: Vec<CommandWire>,
+    /// The tick of each robot's newest command dealt with, applied or rejected (`None` before
+    /// its first).
+    used: Vec<Option<u64>>,
     recorded: Option<u64>,
     record: Box<Record>,
     measurement: Box<Measurement>,
@@ -94,7 +97,7 @@ impl Loop {
             limits: s.limits,
             names: s.robot_names(),
             lost: vec![false; robots],
-            misses: vec![0; robots],
+            punctuality: vec![Punctuality::default(); robots],
             waiting_since: Instant::now(),
             mode: s.timing.mode,
             period_ns: (s.period * 1e9).round() as i64,
@@ -103,6 +106,7 @@ impl Loop {
             robots,
             latest: vec![None; robots],
             applied: (0..robots).map(|r| CommandWire::zero(r as u32)).collect(),
+            used: vec![None; robots],
             recorded: None,
             record: Box::new(Record::ZERO),
             measurement: Box::new(Measurement::ZERO),
@@ -117,7 +121,7 @@ impl Loop {
     /// Takes the states after the last tick of a flight log: s_{K+1} = f(s_K, u_K) with the
     /// commands the log says were applied at K; the run goes on at K+1.
     fn resume_from(&mut self, log: &std::path::Path) -> anyhow::Result<()> {
-        let contents = shared::flightlog::read_log(log).with_context(|| format!("reading {}", log.display()))?;
+        let contents = formation_log::flightlog::read_log(log).with_context(|| format!("reading {}", log.display()))?;
         let last = contents.ticks().last().with_context(|| format!("{} has no tick to resume from", log.display()))?;
         anyhow::ensure!(
             last.rows.len() == self.robots,
@@ -138,6 +142,7 @@ impl Loop {
             a.l = r.l;
             a.phi = r.phi;
         }
+        self.used = vec![Some(last.tick); self.robots];
         self.k = last.tick + 1;
         tracing::info!("plant: resuming at tick {} from {}", self.k, log.display());
         Ok(())
@@ -156,8 +161,10 @@ impl Loop {
             self.measurement.applied[r] = [self.commands[r].x, self.commands[r].y];
             self.truth.s[r] = [s.x, s.y, s.z];
         }
-        t.send(&self.truth)?;
+        // The measurement first: whoever the scan (made from the truth) wakes finds the
+        // measurement of its tick already here.
         m.send(&self.measurement)?;
+        t.send(&self.truth)?;
         Ok(())
     }
 
@@ -165,7 +172,9 @@ impl Loop {
         for (r, sub) in subs.iter().enumerate() {
             while let Some(s) = sub.receive().map_err(transport::err("receive command"))? {
                 let c = *s.payload();
-                if c.robot as usize == r && c.tick <= self.k {
+                // The newest only (a bridge could reorder).
+                let newer = self.latest[r].is_none_or(|l| c.tick >= l.tick);
+                if c.robot as usize == r && c.tick <= self.k && newer {
                     self.latest[r] = Some(c);
                 }
             }
@@ -207,9 +216,17 @@ impl Loop {
         }
     }
 
+    /// Applies robot r's newest command.
+    fn apply(&mut self, r: usize) {
+        if let Some(c) = self.latest[r] {
+            self.applied[r] = c;
+            self.used[r] = Some(c.tick);
+        }
+    }
+
     /// A command the plant accepts: finite and within the scenario's limits.
     fn valid(&self, c: &CommandWire) -> bool {
-        shared::plant::acceptable(&c.command(), &self.limits)
+        formation_core::plant::acceptable(&c.command(), &self.limits)
     }
 
     fn window_open(&self) -> bool {
@@ -222,24 +239,32 @@ impl Loop {
         let k = self.k;
         let t = self.period_ns as f64 * 1e-9;
         for r in 0..self.robots {
-            let fresh = self.latest[r].filter(|c| c.tick == k);
+            let newest = self.latest[r].map(|c| (c.tick, self.valid(&c)));
             let mut status = 0u8;
-            match fresh {
-                Some(c) if self.valid(&c) => {
+            let arrival = formation_core::plant::arrival(newest, k, self.used[r], self.lost[r]);
+            match arrival {
+                Arrival::OnTime => {
                     if self.lost[r] {
                         tracing::info!("plant: {} is back at tick {k}", self.names[r]);
                     }
                     self.lost[r] = false;
-                    self.misses[r] = 0;
-                    self.applied[r] = c;
+                    self.apply(r);
                 }
-                Some(_) => status |= Record::REJECTED | Record::MISSED,
-                None => {
+                // Late: the robot is talking, only slowly (a remote robot's round trip, a slow
+                // controller): its newest command goes on now, rather than the older one.
+                Arrival::Late => {
                     status |= Record::MISSED;
-                    self.misses[r] += 1;
-                    if self.mode == TimingMode::Realtime && self.misses[r] >= LOST_AFTER_MISSES {
-                        self.lose(r, "missed 3 deadlines");
-                    }
+                    self.apply(r);
+                }
+                Arrival::Rejected => {
+                    status |= Record::REJECTED | Record::MISSED;
+                    self.used[r] = newest.map(|(t, _)| t);
+                }
+                Arrival::Missing => status |= Record::MISSED,
+            }
+            if let Some(why) = self.punctuality[r].count(arrival) {
+                if self.mode == TimingMode::Realtime {
+                    self.lose(r, why);
                 }
             }
             if self.lost[r] {
@@ -328,7 +353,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     // tick is one period away, not k periods (which froze the run for as long as it had run).
     lp.started_ns = transport::now_ns() - lp.k as i64 * lp.period_ns;
     // --latency-histogram: tick k's publish time, the last tick whose latency is recorded.
-    let mut latency = args.latency_histogram.as_ref().map(|_| shared::latency::Latency::new());
+    let mut latency = args.latency_histogram.as_ref().map(|_| formation_ipc::latency::Latency::new());
     let mut published_ns = transport::now_ns();
     let mut latency_tick: Option<u64> = None;
     lp.publish(&measurement, &truth)?;
@@ -347,6 +372,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
             let _ = (&g_prog, &g_cmd);
             if id.has_event_from(&g_watch) {
                 watchdog.ack();
+                // A process restarted while the plant waits (lockstep, held up by a dead
+                // sensor) gets the last measurement and truth within a watchdog period.
+                measurement.update_connections()?;
+                truth.update_connections()?;
                 // Lockstep: only while the plant is held up waiting for a command;
                 // realtime: every NODE_SCAN.
                 let due = match lp.mode {
@@ -405,7 +434,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             Ok(())
         };
-        shared::process::keep_going(step(), &mut failure)
+        formation_ipc::process::keep_going(step(), &mut failure)
     })
     .map_err(transport::err("plant loop"))?;
     if let Some(e) = failure {

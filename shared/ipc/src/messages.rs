@@ -5,13 +5,13 @@
 //! Arrays are sized for the largest system ([`MAX_ROBOTS`] robots, [`MAX_OBSTACLES`] obstacles);
 //! `robots` says how many entries are in use.
 
-use crate::controllers::{FollowerOutput, LeaderMsg};
-use crate::ioaa::{EventKind, IoaaEvent, IoaaMode, Part, SlotState};
-use crate::model::{Command, Pose};
-use crate::record::Row;
-use crate::reference::Slot;
-use crate::scenario::MAX_FOLLOWERS;
-use crate::sensor::{MAX_OBSTACLES, ObstacleReading};
+use formation_core::controllers::{FollowerOutput, LeaderMsg};
+use formation_core::ioaa::{EventKind, IoaaEvent, IoaaMode, Part, SlotState};
+use formation_core::model::{Command, Pose};
+use formation_core::record::Row;
+use formation_core::reference::Slot;
+use formation_core::scenario::MAX_FOLLOWERS;
+use formation_core::sensor::{MAX_OBSTACLES, ObstacleReading};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Leader plus followers.
@@ -382,8 +382,8 @@ impl LeaderState {
     }
 
     /// The view one follower (0-based index) needs.
-    pub fn view(&self, follower: usize) -> crate::controllers::LeaderView {
-        crate::controllers::LeaderView {
+    pub fn view(&self, follower: usize) -> formation_core::controllers::LeaderView {
+        formation_core::controllers::LeaderView {
             z: Pose::from(self.z),
             u: Command::new(self.u[0], self.u[1]),
             u_next: Command::new(self.u_next[0], self.u_next[1]),

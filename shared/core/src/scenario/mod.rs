@@ -2,6 +2,9 @@
 //!
 //! Every error names where the scenario came from, the field path and the bad value, e.g.
 //! `scenario.toml: followers[1].l = -1.5: a distance must be > 0`.
+//!
+//! Here the schema and loading; `embedded` holds the scenarios built in ([`EMBEDDED`]) and the
+//! wedge; `validate` the semantic checks; [`overrides`] the `--set` editor.
 
 use crate::control::{Constraint, CorrectiveWeights};
 use crate::model::{Command, Pose};
@@ -12,6 +15,14 @@ use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
 use std::path::Path;
 use thiserror::Error;
+
+mod embedded;
+pub mod overrides;
+mod validate;
+
+pub use embedded::{EMBEDDED, embedded, wedge};
+pub use overrides::apply_override;
+use overrides::lookup;
 
 /// Most followers a scenario may have (services are sized for it).
 pub const MAX_FOLLOWERS: usize = 64;
@@ -498,64 +509,6 @@ fn default_period() -> f64 {
     0.01
 }
 
-/// The embedded scenarios: name and TOML text.
-pub const EMBEDDED: &[(&str, &str)] = &[
-    ("paper-part1", include_str!("../scenarios/paper-part1.toml")),
-    ("paper-part2", include_str!("../scenarios/paper-part2.toml")),
-    ("paper-part3", include_str!("../scenarios/paper-part3.toml")),
-    ("branch-b1", include_str!("../scenarios/branch-b1.toml")),
-    ("branch-b2", include_str!("../scenarios/branch-b2.toml")),
-    ("branch-b3", include_str!("../scenarios/branch-b3.toml")),
-    ("branch-b4", include_str!("../scenarios/branch-b4.toml")),
-    ("branch-b5", include_str!("../scenarios/branch-b5.toml")),
-    ("branch-b6", include_str!("../scenarios/branch-b6.toml")),
-];
-
-/// The TOML text of embedded scenario `base` with its followers replaced by `n` followers on a
-/// wedge behind the leader (rows 1.2 m apart, 1 m either side), each starting at its slot of
-/// the leader's initial pose (2, 2) with heading `heading`: for scaling runs and tests.
-pub fn wedge(base: &str, n: usize, heading: f64) -> String {
-    let mut t = embedded(base).unwrap_or_default().split("[[followers]]").next().unwrap_or_default().to_string();
-    for i in 0..n {
-        let (x, y, l, phi) = wedge_member(i);
-        t += &format!("\n[[followers]]\nl = {l}\nphi = {phi}\ninitial = [{}, {}, {heading}]\n", 2.0 - y, 2.0 + x);
-    }
-    t
-}
-
-/// Follower `i` (0-based) of the wedge: its place in the leader's body frame (x forward, y
-/// left; rows 1.2 m apart, 1 m either side, left first) and its slot l, φ.
-fn wedge_member(i: usize) -> (f64, f64, f64, f64) {
-    let side = if i % 2 == 0 { 1.0 } else { -1.0 };
-    let row = (i / 2 + 1) as f64;
-    let (x, y) = (-1.2 * row, side * row);
-    (x, y, x.hypot(y), y.atan2(x).rem_euclid(std::f64::consts::TAU))
-}
-
-impl Scenario {
-    /// This scenario with its followers replaced by `n` on the wedge of [`wedge`], placed
-    /// around the leader's initial pose (each at its slot, with the leader's heading), and
-    /// validated again.
-    pub fn with_wedge(&self, n: usize) -> Result<Self, ScenarioError> {
-        let mut s = self.clone();
-        let [lx, ly, lth] = s.leader.initial;
-        let (sin, cos) = lth.sin_cos();
-        s.followers = (0..n)
-            .map(|i| {
-                let (x, y, l, phi) = wedge_member(i);
-                Follower { l, phi, initial: [lx + cos * x - sin * y, ly + sin * x + cos * y, lth], estimate: None }
-            })
-            .collect();
-        s.name = format!("{} (wedge of {n})", self.name);
-        Self::from_toml(&s.to_toml(), &s.name, &[])
-    }
-}
-
-/// The TOML text of an embedded scenario.
-pub fn embedded(name: &str) -> Option<&'static str> {
-    EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
-}
-
 impl Scenario {
     /// Loads an embedded scenario by name, or else a file by path, then applies `overrides`
     /// (`KEY=VALUE`, dotted paths) and validates.
@@ -626,7 +579,7 @@ impl Scenario {
 
     /// Robot names: `leader`, `f1`, `f2`, ….
     pub fn robot_names(&self) -> Vec<String> {
-        std::iter::once("leader".to_string()).chain((1..=self.followers.len()).map(|i| format!("f{i}"))).collect()
+        robot_names(self.followers.len())
     }
 
     /// The obstacle positions.
@@ -715,252 +668,28 @@ impl Scenario {
         let rate = 1.0 / self.period;
         if (rate - rate.round()).abs() < 1e-9 { k as f64 / rate.round() } else { k as f64 * self.period }
     }
-
-    /// Semantic checks beyond types; the message names the field path and the value.
-    fn validate(&self) -> Result<(), String> {
-        fn finite(path: &str, v: f64) -> Result<(), String> {
-            if v.is_finite() { Ok(()) } else { Err(format!("{path} = {v}: must be a finite number")) }
-        }
-        fn positive(path: &str, v: f64, what: &str) -> Result<(), String> {
-            finite(path, v)?;
-            if v > 0.0 { Ok(()) } else { Err(format!("{path} = {v}: {what} must be > 0")) }
-        }
-        fn non_negative(path: &str, v: f64, what: &str) -> Result<(), String> {
-            finite(path, v)?;
-            if v >= 0.0 { Ok(()) } else { Err(format!("{path} = {v}: {what} must be >= 0")) }
-        }
-        fn all<const N: usize>(
-            path: &str,
-            v: &[f64; N],
-            f: impl Fn(&str, f64) -> Result<(), String>,
-        ) -> Result<(), String> {
-            v.iter().enumerate().try_for_each(|(i, x)| f(&format!("{path}[{i}]"), *x))
-        }
-        if self.name.trim().is_empty() {
-            return Err("name = \"\": must not be empty".into());
-        }
-        positive("duration", self.duration, "a duration")?;
-        positive("period", self.period, "a period")?;
-        if self.duration > 86_400.0 {
-            return Err(format!("duration = {}: at most 86400 s", self.duration));
-        }
-        if self.period > self.duration {
-            return Err(format!("period = {}: longer than duration = {}", self.period, self.duration));
-        }
-        all("noise.sigma", &self.noise.sigma, |p, v| non_negative(p, v, "a standard deviation"))?;
-        all("observer.q", &self.observer.q, |p, v| non_negative(p, v, "a variance"))?;
-        all("observer.r_sigma", &self.observer.r_sigma, |p, v| positive(p, v, "a standard deviation"))?;
-        all("observer.p0_sigma", &self.observer.p0_sigma, |p, v| positive(p, v, "a standard deviation"))?;
-        all("gains.h", &self.gains.h, |p, v| positive(p, v, "a weight"))?;
-        all("gains.n", &self.gains.n, |p, v| positive(p, v, "a weight"))?;
-        all("gains.w", &self.gains.w, |p, v| positive(p, v, "a weight"))?;
-        all("gains.m", &self.gains.m, |p, v| positive(p, v, "a weight"))?;
-        positive("limits.v_max", self.limits.v_max, "a speed limit")?;
-        positive("limits.omega_max", self.limits.omega_max, "a turn-rate limit")?;
-        positive("limits.a_max", self.limits.a_max, "a deceleration")?;
-        positive("limits.alpha_max", self.limits.alpha_max, "an angular deceleration")?;
-        positive("safety.decay", self.safety.decay, "a decay rate")?;
-        if self.safety.decay * self.period > 1.0 {
-            return Err(format!(
-                "safety.decay = {}: decay × period must be at most 1 (period = {})",
-                self.safety.decay, self.period
-            ));
-        }
-        positive("safety.lookahead", self.safety.lookahead, "a distance")?;
-        positive("safety.robot_range", self.safety.robot_range, "a distance")?;
-        positive("ioaa.d_s", self.ioaa.d_s, "a distance")?;
-        positive("ioaa.d_r", self.ioaa.d_r, "a distance")?;
-        positive("ioaa.d_l", self.ioaa.d_l, "a distance")?;
-        non_negative("ioaa.margin", self.ioaa.margin, "a margin")?;
-        positive("ioaa.filter_omega", self.ioaa.filter_omega, "a frequency")?;
-        positive("ioaa.detour_time", self.ioaa.detour_time, "a duration")?;
-        all("leader.initial", &self.leader.initial, finite)?;
-        if let Some(e) = &self.leader.estimate {
-            all("leader.estimate", e, finite)?;
-        }
-        let signal = |path: &str, s: &Signal| -> Result<(), String> {
-            s.values().iter().try_for_each(|(k, v)| finite(&format!("{path}.{k}"), *v))
-        };
-        signal("leader.profile.v", &self.leader.profile.v)?;
-        signal("leader.profile.omega", &self.leader.profile.omega)?;
-        if let Some(sw) = &self.leader.switch {
-            finite("leader.switch.at", sw.at)?;
-            if !(sw.at > 0.0 && sw.at < self.duration) {
-                return Err(format!("leader.switch.at = {}: must lie inside the run (0, {})", sw.at, self.duration));
-            }
-            signal("leader.switch.profile.v", &sw.profile.v)?;
-            signal("leader.switch.profile.omega", &sw.profile.omega)?;
-            let s0 = self.leader_initial();
-            let u = self.leader.profile.at(sw.at);
-            if let Err(e) =
-                sw.constraint.correct(&s0, &u, &sw.profile.at(sw.at), &self.corrective_weights(), self.period)
-            {
-                let name = serde_json::to_string(&sw.constraint).unwrap_or_default();
-                return Err(format!("leader.switch.constraint = {name}: {e}"));
-            }
-        }
-        if self.followers.is_empty() {
-            return Err("followers = []: at least one follower is needed".into());
-        }
-        if self.followers.len() > MAX_FOLLOWERS {
-            return Err(format!("followers: {} given, at most {MAX_FOLLOWERS} supported", self.followers.len()));
-        }
-        for (i, f) in self.followers.iter().enumerate() {
-            positive(&format!("followers[{i}].l"), f.l, "a distance")?;
-            finite(&format!("followers[{i}].phi"), f.phi)?;
-            all(&format!("followers[{i}].initial"), &f.initial, finite)?;
-            if let Some(e) = &f.estimate {
-                all(&format!("followers[{i}].estimate"), e, finite)?;
-            }
-        }
-        if self.obstacles.len() > MAX_OBSTACLES {
-            return Err(format!("obstacles: {} given, at most {MAX_OBSTACLES} supported", self.obstacles.len()));
-        }
-        for (i, o) in self.obstacles.iter().enumerate() {
-            all(&format!("obstacles[{i}].position"), &o.position, finite)?;
-        }
-        let names = self.robot_names();
-        for (i, spec) in self.supervision.inject.iter().enumerate() {
-            let f: crate::faults::Fault =
-                spec.parse().map_err(|e: String| format!("supervision.inject[{i}] = {spec:?}: {e}"))?;
-            let target = match &f {
-                crate::faults::Fault::Delay { target, .. } => Some(target.clone()),
-                crate::faults::Fault::Signal { target: crate::faults::FaultTarget::Named(n), .. } => Some(n.clone()),
-                _ => None,
-            };
-            if let crate::faults::Fault::Signal { action: crate::faults::FaultAction::Lie, target, time } = &f {
-                let ok = matches!(time, crate::faults::FaultTime::At(_))
-                    && matches!(target, crate::faults::FaultTarget::Named(n) if n.starts_with('f') && names.contains(n));
-                if !ok {
-                    return Err(format!(
-                        "supervision.inject[{i}] = {spec:?}: lie takes a named follower and a time (lie:f2@5s)"
-                    ));
-                }
-            }
-            if let Some(t) = target {
-                let bridge = self
-                    .hosts
-                    .as_ref()
-                    .is_some_and(|h| t.strip_prefix("bridge-").is_some_and(|n| h.hosts.contains_key(n)));
-                if t != "plant" && t != "sensor" && !bridge && !names.contains(&t) {
-                    return Err(format!(
-                        "supervision.inject[{i}] = {spec:?}: no process `{t}` (plant, sensor, {})",
-                        names.join(", ")
-                    ));
-                }
-            }
-        }
-        if let Some(h) = &self.hosts {
-            h.validate(&names, self.timing.mode == TimingMode::Lockstep)?;
-        }
-        Ok(())
-    }
+}
+/// The naming rule of robots, in every process, file and message: robot 0 is `leader`,
+/// robot i ≥ 1 (follower i, slot i) is `f<i>`.
+pub fn robot_name(index: usize) -> String {
+    if index == 0 { "leader".to_string() } else { format!("f{index}") }
 }
 
-/// Looks up a serde_path_to_error path (`a.b[1].c`) in a TOML table, for error messages.
-fn lookup<'a>(table: &'a toml::Table, path: &str) -> Option<&'a toml::Value> {
-    let mut cur: Option<&toml::Value> = None;
-    for seg in split_path(path).ok()? {
-        cur = match (cur, seg) {
-            (None, Seg::Key(k)) => table.get(&k),
-            (Some(toml::Value::Table(t)), Seg::Key(k)) => t.get(&k),
-            (Some(toml::Value::Array(a)), Seg::Index(i)) => a.get(i),
-            _ => None,
-        };
-        cur?;
-    }
-    cur
-}
-
-enum Seg {
-    Key(String),
-    Index(usize),
-}
-
-/// Splits `a.b[1].c` (or `a.b.1.c`) into segments.
-fn split_path(path: &str) -> Result<Vec<Seg>, String> {
-    let mut out = Vec::new();
-    for part in path.split('.') {
-        let (name, mut rest) = match part.find('[') {
-            Some(i) => (&part[..i], &part[i..]),
-            None => (part, ""),
-        };
-        if name.is_empty() && rest.is_empty() {
-            return Err(format!("empty segment in key path `{path}`"));
-        }
-        if !name.is_empty() {
-            match name.parse::<usize>() {
-                Ok(i) if !out.is_empty() => out.push(Seg::Index(i)),
-                _ => out.push(Seg::Key(name.to_string())),
-            }
-        }
-        while let Some(r) = rest.strip_prefix('[') {
-            let end = r.find(']').ok_or_else(|| format!("unclosed `[` in key path `{path}`"))?;
-            let idx =
-                r[..end].parse::<usize>().map_err(|_| format!("bad index `{}` in key path `{path}`", &r[..end]))?;
-            out.push(Seg::Index(idx));
-            rest = &r[end + 1..];
-        }
-        if !rest.is_empty() {
-            return Err(format!("unexpected `{rest}` in key path `{path}`"));
-        }
-    }
-    Ok(out)
-}
-
-/// Applies one `KEY=VALUE` override. VALUE is read as a TOML value (`5`, `0.5`, `true`,
-/// `[1, 2, 3]`, `"paper"`), or else taken as a string (`safety.mode=paper`).
-pub fn apply_override(table: &mut toml::Table, spec: &str) -> Result<(), String> {
-    let (key, raw) = spec.split_once('=').ok_or_else(|| format!("`{spec}` is not KEY=VALUE"))?;
-    let key = key.trim();
-    let raw = raw.trim();
-    let value = match format!("v = {raw}").parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.to_string())),
-        Err(_) => toml::Value::String(raw.to_string()),
-    };
-    let segs = split_path(key)?;
-    let Some((last, init)) = segs.split_last() else {
-        return Err(format!("empty key in `{spec}`"));
-    };
-    let mut root = toml::Value::Table(std::mem::take(table));
-    let result = set_in(&mut root, key, init, last, value);
-    if let toml::Value::Table(t) = root {
-        *table = t;
-    }
-    result
-}
-
-fn set_in(root: &mut toml::Value, key: &str, init: &[Seg], last: &Seg, value: toml::Value) -> Result<(), String> {
-    let mut cur = root;
-    for seg in init {
-        cur = match (cur, seg) {
-            (toml::Value::Table(t), Seg::Key(k)) => {
-                t.entry(k.clone()).or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            }
-            (toml::Value::Array(a), Seg::Index(i)) => {
-                let n = a.len();
-                a.get_mut(*i).ok_or_else(|| format!("{key}: index {i} is out of range (the list has {n} entries)"))?
-            }
-            (v, _) => return Err(format!("{key}: cannot descend into a {}", v.type_str())),
-        };
-    }
-    match (cur, last) {
-        (toml::Value::Table(t), Seg::Key(k)) => {
-            t.insert(k.clone(), value);
-        }
-        (toml::Value::Array(a), Seg::Index(i)) => {
-            let n = a.len();
-            *a.get_mut(*i).ok_or_else(|| format!("{key}: index {i} is out of range (the list has {n} entries)"))? =
-                value;
-        }
-        (v, _) => return Err(format!("{key}: cannot set a field inside a {}", v.type_str())),
-    }
-    Ok(())
+/// The names of a leader and `followers` followers, robot 0 first.
+pub fn robot_names(followers: usize) -> Vec<String> {
+    (0..=followers).map(robot_name).collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn robots_are_named_leader_then_f_and_their_slot() {
+        assert_eq!(robot_names(2), ["leader", "f1", "f2"]);
+        assert_eq!(robot_name(12), "f12");
+        assert_eq!(Scenario::load("paper-part1", &[]).unwrap().robot_names(), robot_names(2));
+    }
 
     fn base() -> String {
         embedded("paper-part1").unwrap_or_default().to_string()

@@ -28,9 +28,13 @@
 //! [`Progress`]: crate::messages::Progress
 
 use crate::messages::MAX_ROBOTS;
+use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use nix::sys::time::TimeSpec;
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
@@ -68,9 +72,72 @@ pub enum TransportError {
         /// iceoryx2's error.
         detail: String,
     },
+    /// The topic's service exists with another payload layout or QoS, or could not be made.
+    #[error("open {topic}: {error:?}{}", incompatible_hint(.error, .payload))]
+    OpenTopic {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: PublishSubscribeOpenOrCreateError,
+        /// The payload type this process expected.
+        payload: &'static str,
+    },
+    /// No sample could be loaned to publish on a topic.
+    #[error("loan on {topic}: {error:?}")]
+    Loan {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: LoanError,
+    },
+    /// A sample could not be sent.
+    #[error("send on {topic}: {error:?}")]
+    Send {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: SendError,
+    },
+    /// A topic's event could not be notified.
+    #[error("notify {topic}: {error:?}")]
+    Notify {
+        /// The topic or event.
+        topic: String,
+        /// iceoryx2's error.
+        error: NotifierNotifyError,
+    },
+    /// A sample could not be received.
+    #[error("receive on {topic}: {error:?}")]
+    Receive {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: ReceiveError,
+    },
+    /// A listener could not take its notifications.
+    #[error("listen on {topic}: {error:?}")]
+    Listen {
+        /// The topic or event.
+        topic: String,
+        /// iceoryx2's error.
+        error: ListenerWaitError,
+    },
     /// The timer failed.
     #[error("timerfd: {0}")]
     Timer(#[from] nix::Error),
+}
+
+/// The hint for a service that carries another payload layout under the same type name.
+fn incompatible_hint(error: &PublishSubscribeOpenOrCreateError, payload: &str) -> String {
+    match error {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(PublishSubscribeOpenError::IncompatibleTypes) => {
+            format!(
+                " (the service carries a different payload layout under the same type name: a process built from \
+                 other sources than this {payload} ; rebuild every process from one tree)"
+            )
+        }
+        _ => String::new(),
+    }
 }
 
 fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
@@ -242,19 +309,7 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
         .subscriber_max_buffer_size(topic.buffer())
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| {
-            let detail = format!("{e:?}");
-            let hint = if detail.contains("IncompatibleTypes") {
-                format!(
-                    " (the service carries a different payload layout under the same type name: a process \
-                     built from other sources than this {} ; rebuild every process from one tree)",
-                    std::any::type_name::<T>()
-                )
-            } else {
-                String::new()
-            };
-            TransportError::Iceoryx { what: format!("open {name}"), detail: detail + &hint }
-        })
+        .map_err(|error| TransportError::OpenTopic { topic: name, error, payload: std::any::type_name::<T>() })
 }
 
 /// Opens (or creates) the event service `name` with the project's QoS.
@@ -308,50 +363,51 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
 
     /// Sends `value` and wakes the subscribers.
     pub fn send(&self, value: &T) -> Result<(), TransportError> {
-        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
-        s.write_payload(*value).send().map_err(iox(format!("send on {}", self.name)))?;
-        self.notifier.notify().map_err(iox(format!("notify {}", self.name)))?;
+        self.send_quiet(value)?;
+        self.notifier.notify().map_err(|error| TransportError::Notify { topic: self.name.clone(), error })?;
         Ok(())
+    }
+
+    /// Connects subscribers that joined since the last send and hands them the history (the
+    /// last sample): a process restarted while this publisher waits (a lockstep plant held up
+    /// by a dead sensor) gets the sample it needs now, not at the next send.
+    pub fn update_connections(&self) -> Result<(), TransportError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher.update_connections().map_err(iox(format!("connections of {}", self.name)))
     }
 
     /// Sends without notifying.
     pub fn send_quiet(&self, value: &T) -> Result<(), TransportError> {
-        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
-        s.write_payload(*value).send().map_err(iox(format!("send on {}", self.name)))?;
+        let s =
+            self.publisher.loan_uninit().map_err(|error| TransportError::Loan { topic: self.name.clone(), error })?;
+        s.write_payload(*value).send().map_err(|error| TransportError::Send { topic: self.name.clone(), error })?;
         Ok(())
     }
 }
 
-/// A subscriber and the listener of its topic's event.
+/// A subscriber without a listener: read when something else wakes the process, never woken
+/// itself (no datagram is sent to it: the publisher's notify reaches only listeners).
 #[derive(Debug)]
-pub struct Inlet<T: Debug + ZeroCopySend + 'static> {
+pub struct Reader<T: Debug + ZeroCopySend + 'static> {
     subscriber: Subscriber<Ipc, T, ()>,
-    /// The listener to attach to a WaitSet.
-    pub listener: iceoryx2::port::listener::Listener<Ipc>,
     name: String,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
-    /// Subscribes to `topic` and listens to its event.
+impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
+    /// Subscribes to `topic`.
     pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
         let name = topic.name();
         let subscriber = open_topic::<T>(node, topic)?
             .subscriber_builder()
             .create()
             .map_err(iox(format!("subscriber of {name}")))?;
-        let listener =
-            open_event(node, &name)?.listener_builder().create().map_err(iox(format!("listener of {name}")))?;
-        Ok(Self { subscriber, listener, name })
-    }
-
-    /// Clears the listener's pending notifications.
-    pub fn drain_events(&self) -> Result<(), TransportError> {
-        self.listener.try_wait(|_| {}).map(|_| ()).map_err(iox(format!("listen on {}", self.name)))
+        Ok(Self { subscriber, name })
     }
 
     /// Calls `f` with every sample waiting, oldest first.
     pub fn for_each(&self, mut f: impl FnMut(&T)) -> Result<(), TransportError> {
-        while let Some(s) = self.subscriber.receive().map_err(iox(format!("receive on {}", self.name)))? {
+        let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
+        while let Some(s) = self.subscriber.receive().map_err(fail)? {
             f(s.payload());
         }
         Ok(())
@@ -365,6 +421,49 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
             got = true;
         })?;
         Ok(got)
+    }
+}
+
+/// A subscriber and the listener of its topic's event.
+#[derive(Debug)]
+pub struct Inlet<T: Debug + ZeroCopySend + 'static> {
+    reader: Reader<T>,
+    /// The listener to attach to a WaitSet.
+    pub listener: iceoryx2::port::listener::Listener<Ipc>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// Subscribes to `topic` and listens to its event.
+    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
+        let reader = Reader::open(node, topic)?;
+        let listener = open_event(node, &reader.name)?
+            .listener_builder()
+            .create()
+            .map_err(iox(format!("listener of {}", reader.name)))?;
+        Ok(Self { reader, listener })
+    }
+
+    /// The subscriber and the listener apart (the listener goes to a WaitSet's owner).
+    pub fn split(self) -> (Reader<T>, iceoryx2::port::listener::Listener<Ipc>) {
+        (self.reader, self.listener)
+    }
+
+    /// Clears the listener's pending notifications.
+    pub fn drain_events(&self) -> Result<(), TransportError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|error| TransportError::Listen { topic: self.reader.name.clone(), error })
+    }
+
+    /// Calls `f` with every sample waiting, oldest first.
+    pub fn for_each(&self, f: impl FnMut(&T)) -> Result<(), TransportError> {
+        self.reader.for_each(f)
+    }
+
+    /// Copies the newest waiting sample into `into`, if any; returns whether one came.
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
+        self.reader.latest(into)
     }
 }
 
@@ -508,9 +607,12 @@ impl CommandOutlet {
 
     /// Sends a command and wakes the plant.
     pub fn send(&self, c: &crate::messages::CommandWire) -> Result<(), TransportError> {
-        let s = self.publisher.loan_uninit().map_err(iox(format!("loan on {}", self.name)))?;
-        s.write_payload(*c).send().map_err(iox(format!("send on {}", self.name)))?;
-        self.notifier.notify_with_custom_event_id(self.id).map_err(iox(format!("notify {}", events::COMMANDS)))?;
+        let s =
+            self.publisher.loan_uninit().map_err(|error| TransportError::Loan { topic: self.name.clone(), error })?;
+        s.write_payload(*c).send().map_err(|error| TransportError::Send { topic: self.name.clone(), error })?;
+        self.notifier
+            .notify_with_custom_event_id(self.id)
+            .map_err(|error| TransportError::Notify { topic: events::COMMANDS.to_string(), error })?;
         Ok(())
     }
 }

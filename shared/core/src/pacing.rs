@@ -77,6 +77,24 @@ pub fn formation_error(
         .fold(0.0, f64::max)
 }
 
+/// The largest progress rate at which the reference and every slot stay feasible: σ_f =
+/// min(1, v_cap / max |v_i|, ω_cap / max |ω_i|) over the leader's profile input and each slot's
+/// reference input `(v_i, ω_i)` at the full rate (σ = 1).
+///
+/// A slot l metres from the leader moves at |v_l − ω_l·y, ω_l·x| (x, y its place in the
+/// leader's frame): on the part-1 path (|ω_l| up to 1 rad/s) the rear row of an 8-follower wedge
+/// (l = 6.2 m) needs 6.9 m/s, beyond any `v_max` = 5 m/s follower, which then never reaches its
+/// slot, obstacles or not. Time scaling (Dahl and Nielsen, "Torque-limited path following by
+/// on-line trajectory time scaling", IEEE Trans. Robotics and Automation 6(5), 1990) keeps
+/// the path and slows the reference along it: v and ω of the leader and of every rigid slot
+/// scale with σ together, so σ_f makes every slot's speed at most v_cap and its turn rate at
+/// most ω_cap, leaving the follower `v_max − v_cap` to catch up with. A formation whose slots
+/// are all feasible at full rate (the paper's: 2.4 m/s at most) has σ_f = 1 and is unchanged.
+pub fn feasible_rate(inputs: impl IntoIterator<Item = (f64, f64)>, v_cap: f64, omega_cap: f64) -> f64 {
+    let need = inputs.into_iter().map(|(v, w)| (v.abs() / v_cap).max(w.abs() / omega_cap)).fold(1.0, f64::max);
+    1.0 / need
+}
+
 /// The progress rate σ, moved toward its target each tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pacing {
@@ -101,14 +119,20 @@ impl Pacing {
     /// at some tick): the start-up transient from the initial poses is the paper's. (Catching
     /// up the lost time afterwards, σ up to 1.5 while formed, was tried: more fields not
     /// re-formed at the end, 18 against 14 of 200.)
-    pub fn update(&mut self, e: f64, speed: f64, period: f64) -> f64 {
-        if !self.engaged {
-            self.engaged = e <= self.params.dead_zone;
-            return self.rate;
-        }
-        let target = target_rate(&self.params, e);
+    ///
+    /// `cap` is the largest rate at which every slot is feasible ([`feasible_rate`]): σ never
+    /// exceeds it (it falls to it at once, and rises from it within the acceleration bound),
+    /// engaged or not. With `cap` ≥ 1 this is the formation feedback alone.
+    pub fn update(&mut self, e: f64, speed: f64, period: f64, cap: f64) -> f64 {
         let step = self.params.a_max * period / speed.abs().max(0.1);
-        self.rate += (target - self.rate).clamp(-step, step);
+        let target = if self.engaged {
+            target_rate(&self.params, e)
+        } else {
+            self.engaged = e <= self.params.dead_zone;
+            1.0
+        };
+        self.rate += (target.min(cap) - self.rate).clamp(-step, step);
+        self.rate = self.rate.min(cap);
         self.rate
     }
 }
@@ -139,17 +163,43 @@ mod tests {
         let mut pace = Pacing::new(PacingParams::default());
         let (v, t) = (1.0, 0.01);
         // Not engaged before the formation has formed.
-        assert_eq!(pace.update(5.0, v, t), 1.0);
-        pace.update(0.0, v, t);
+        assert_eq!(pace.update(5.0, v, t, 1.0), 1.0);
+        pace.update(0.0, v, t, 1.0);
         let mut last = pace.rate();
         for _ in 0..200 {
-            let r = pace.update(5.0, v, t);
+            let r = pace.update(5.0, v, t, 1.0);
             assert!((last - r) * v / t <= 2.0 + 1e-9);
             last = r;
         }
         assert!((pace.rate() - PacingParams::default().min_rate).abs() < 1e-12);
         for _ in 0..200 {
-            pace.update(0.0, v, t);
+            pace.update(0.0, v, t, 1.0);
+        }
+        assert_eq!(pace.rate(), 1.0);
+    }
+
+    #[test]
+    fn the_feasible_rate_keeps_every_slot_within_the_caps() {
+        assert_eq!(feasible_rate([(0.98, 1.0), (2.4, 1.0)], 4.0, 8.0), 1.0);
+        // A rear slot at 6.9 m/s against a 4 m/s cap: σ = 4 / 6.9, so its speed is 4.
+        let s = feasible_rate([(0.98, 1.0), (6.9, 1.2)], 4.0, 8.0);
+        assert!((s - 4.0 / 6.9).abs() < 1e-12 && (6.9 * s - 4.0).abs() < 1e-12);
+        // The turn rate binds too, in either sign.
+        assert!((feasible_rate([(1.0, -16.0)], 4.0, 8.0) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_cap_binds_at_once_and_is_left_within_the_acceleration_bound() {
+        let (v, t) = (1.0, 0.01);
+        let mut pace = Pacing::new(PacingParams::default());
+        // Not engaged (the formation has not formed): the cap still binds.
+        assert_eq!(pace.update(5.0, v, t, 0.6), 0.6);
+        assert_eq!(pace.update(5.0, v, t, 0.4), 0.4);
+        let mut last = pace.rate();
+        for _ in 0..100 {
+            let r = pace.update(5.0, v, t, 1.0);
+            assert!(r >= last && (r - last) * v / t <= 2.0 + 1e-9);
+            last = r;
         }
         assert_eq!(pace.rate(), 1.0);
     }

@@ -445,4 +445,38 @@ mod tests {
         assert!(filter < 0.1, "filter: {filter} m");
         assert!(excursion("paper") > 0.2, "the paper's slot step no longer shows the excursion");
     }
+
+    /// A wedge of 8 on the part-1 path with no obstacle: its rear row needs 6.9 m/s at the
+    /// turns, beyond `v_max` = 5 m/s, so under the paper's timing its followers never reach
+    /// their slots; `filter` mode slows the reference to the feasible rate
+    /// ([`crate::pacing::feasible_rate`]) and every follower settles, no slot faster than
+    /// 0.8 v_max.
+    #[test]
+    fn an_infeasible_wide_wedge_is_slowed_until_every_slot_is_reachable() {
+        let run = |mode: &str| {
+            let s = Scenario::load("paper-part1", &[format!("safety.mode={mode}"), "duration=20".into()])
+                .and_then(|s| s.with_wedge(8))
+                .unwrap_or_else(|e| panic!("{e}"));
+            let mut sim = Simulation::new(&s);
+            let (mut last, mut worst_end, mut fastest): (Option<Vec<Vector2<f64>>>, f64, f64) = (None, 0.0, 0.0);
+            while !sim.done() {
+                let t = sim.step();
+                let slots: Vec<Vector2<f64>> = t.rows[1..].iter().map(|r| r.desired).collect();
+                if let Some(l) = &last {
+                    let v = l.iter().zip(&slots).map(|(a, b)| (b - a).norm() / s.period).fold(0.0, f64::max);
+                    fastest = fastest.max(v);
+                }
+                last = Some(slots);
+                if t.t >= 15.0 {
+                    worst_end = t.rows[1..].iter().map(Row::deviation).fold(worst_end, f64::max);
+                }
+            }
+            (worst_end, fastest, s.limits.v_max)
+        };
+        let (paper, paper_fastest, v_max) = run("paper");
+        assert!(paper > 0.2 && paper_fastest > v_max, "paper: {paper} m, slots up to {paper_fastest} m/s");
+        let (filter, fastest, _) = run("filter");
+        assert!(filter < 0.05, "filter: a follower {filter} m from its slot in the last 5 s");
+        assert!(fastest <= 0.8 * v_max + 0.05, "a slot at {fastest} m/s");
+    }
 }

@@ -14,10 +14,10 @@
 //! [`export_json`] into one JSON document.
 
 use crate::codec;
-use crate::ioaa::IoaaEvent;
-use crate::model::Command;
-use crate::record::{CSV_HEADER, EventSummary, Metrics, Row, Summary, write_row};
-use crate::scenario::{Scenario, TimingMode};
+use formation_core::ioaa::IoaaEvent;
+use formation_core::model::Command;
+use formation_core::record::{CSV_HEADER, EventSummary, Metrics, Row, Summary, write_row};
+use formation_core::scenario::{Scenario, TimingMode};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::fs::File;
@@ -243,7 +243,9 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
                 o.back_in_formation_at = contents
                     .ticks()
                     .filter(|t| t.t >= back)
-                    .find(|t| t.rows.iter().skip(1).all(|row| row.deviation() < crate::record::SETTLE_THRESHOLD))
+                    .find(|t| {
+                        t.rows.iter().skip(1).all(|row| row.deviation() < formation_core::record::SETTLE_THRESHOLD)
+                    })
                     .map(|t| t.t);
             }
             continue;
@@ -261,7 +263,7 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
             if let (Some(back), None) = (o.restarted_at, o.back_in_formation_at) {
                 let since = o.detected_at.map_or(back, |d| d.max(back));
                 if t.t >= since && !t.lost.contains(&(idx as u16)) {
-                    let on_slot = |row: &RowRecord| row.deviation() < crate::record::SETTLE_THRESHOLD;
+                    let on_slot = |row: &RowRecord| row.deviation() < formation_core::record::SETTLE_THRESHOLD;
                     let formed =
                         if idx == 0 { t.rows.iter().all(on_slot) } else { t.rows.get(idx).is_some_and(on_slot) };
                     if formed {
@@ -547,7 +549,8 @@ fn prepare(contents: &LogContents) -> io::Result<(&LogHeader, Scenario)> {
 }
 
 fn event_summary(e: &IoaaRecord, t: f64) -> io::Result<EventSummary> {
-    let bad = |err: crate::ioaa::ParseNameError| invalid_data(format!("IOAA record at tick {}: {err}", e.tick));
+    let bad =
+        |err: formation_core::ioaa::ParseNameError| invalid_data(format!("IOAA record at tick {}: {err}", e.tick));
     Ok(EventSummary {
         t,
         obstacle: e.obstacle,
@@ -579,7 +582,7 @@ fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary
     Ok(metrics.finish(contents.end().map_or(0.0, |e| e.wall_time_s)))
 }
 
-/// The `summary.json` of a log, as [`record::Metrics`](crate::record::Metrics) builds it for
+/// The `summary.json` of a log, as [`record::Metrics`](formation_core::record::Metrics) builds it for
 /// `formation sim`: the scenario comes from the header, every Tick's rows are added at its `t`,
 /// IOAA and correction records at the scenario time of their tick, and the wall time is the
 /// End record's (0 without one). `gain_fallbacks` is 0: the log does not record them.
@@ -665,7 +668,7 @@ pub fn export_json(contents: &LogContents, path: impl AsRef<Path>) -> io::Result
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::Simulation;
+    use formation_core::sim::Simulation;
     use std::path::PathBuf;
 
     /// A fresh, empty directory for one test.

@@ -1,6 +1,6 @@
 //! What crosses hosts: the bridge's messages on Zenoh and their checks.
 //!
-//! Each Zenoh sample carries one [`Envelope`] encoded with [`crate::codec`]: a magic number, the
+//! Each Zenoh sample carries one [`Envelope`] encoded with [`formation_log::codec`]: a magic number, the
 //! wire version, the run id and one [`Body`]. Bodies carry only the rows in use (a measurement
 //! of 3 robots is ~200 bytes, not the 65-row shared-memory payload). A receiver accepts a sample
 //! only if it is at most [`MAX_WIRE_BYTES`], decodes completely, has this version and run id,
@@ -10,9 +10,9 @@
 use crate::messages::{
     CommandWire, EventWire, LeaderEvents, LeaderState, MAX_ROBOTS, Measurement, Reading, Scan, SlotWire,
 };
-use crate::scenario::MAX_FOLLOWERS;
-use crate::sensor::MAX_OBSTACLES;
 use crate::transport::Topic;
+use formation_core::scenario::MAX_FOLLOWERS;
+use formation_core::sensor::MAX_OBSTACLES;
 use serde::{Deserialize, Serialize};
 
 /// "FMZ1".
@@ -360,10 +360,10 @@ impl Remote for CommandWire {
 }
 
 /// Encodes `msg` of run `run_id` for Zenoh.
-pub fn encode<T: Remote>(run_id: &str, msg: &T, out: &mut Vec<u8>) -> Result<(), crate::codec::CodecError> {
+pub fn encode<T: Remote>(run_id: &str, msg: &T, out: &mut Vec<u8>) -> Result<(), formation_log::codec::CodecError> {
     out.clear();
     let env = Envelope { magic: MAGIC, version: WIRE_VERSION, run_id: run_id.to_string(), body: msg.to_body() };
-    crate::codec::encode_into(&env, out).map(|_| ())
+    formation_log::codec::encode_into(&env, out).map(|_| ())
 }
 
 /// Checks a sample that arrived for `topic` of run `run_id` and decodes it into `into`.
@@ -371,7 +371,7 @@ pub fn decode<T: Remote>(run_id: &str, topic: &Topic, bytes: &[u8], into: &mut T
     if bytes.len() > MAX_WIRE_BYTES {
         return Err(DropReason::Size);
     }
-    let (env, used): (Envelope, usize) = crate::codec::decode(bytes).map_err(|_| DropReason::Decode)?;
+    let (env, used): (Envelope, usize) = formation_log::codec::decode(bytes).map_err(|_| DropReason::Decode)?;
     if used != bytes.len() {
         return Err(DropReason::Decode);
     }
@@ -488,7 +488,7 @@ mod tests {
         let env =
             Envelope { magic: MAGIC, version: WIRE_VERSION + 1, run_id: "r1".into(), body: measurement().to_body() };
         let mut other = Vec::new();
-        crate::codec::encode_into(&env, &mut other).unwrap();
+        formation_log::codec::encode_into(&env, &mut other).unwrap();
         assert_eq!(decode("r1", &Topic::Measurement, &other, &mut m), Err(DropReason::Version));
         // More rows than the payload holds.
         let env = Envelope {
@@ -503,7 +503,7 @@ mod tests {
             },
         };
         other.clear();
-        crate::codec::encode_into(&env, &mut other).unwrap();
+        formation_log::codec::encode_into(&env, &mut other).unwrap();
         assert_eq!(decode("r1", &Topic::Measurement, &other, &mut m), Err(DropReason::Content));
     }
 

@@ -3,11 +3,11 @@
 //! step of the leader, and one simulated tick of paper-part3.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use shared::controllers::{FollowerController, LeaderController};
-use shared::model::{Command, Pose, jacobian_input, jacobian_state};
-use shared::riccati::{solve_newton, solve_sda};
-use shared::scenario::Scenario;
-use shared::sim::Simulation;
+use formation_core::controllers::{FollowerController, LeaderController};
+use formation_core::model::{Command, Pose, jacobian_input, jacobian_state};
+use formation_core::riccati::{solve_newton, solve_sda};
+use formation_core::scenario::Scenario;
+use formation_core::sim::Simulation;
 use std::hint::black_box;
 
 fn scenario() -> Scenario {
@@ -46,7 +46,7 @@ fn follower_step(c: &mut Criterion) {
 }
 
 fn ekf(c: &mut Criterion) {
-    use shared::ekf::Ekf;
+    use formation_core::ekf::Ekf;
     let s = scenario();
     // 400 real measurements (truth of f1) and the commands the plant applied, replayed.
     let mut sim = Simulation::new(&s);
@@ -83,9 +83,9 @@ fn ekf(c: &mut Criterion) {
 }
 
 fn ioaa(c: &mut Criterion) {
-    use shared::ioaa::Ioaa;
-    use shared::reference::Slot;
-    use shared::sensor::scan;
+    use formation_core::ioaa::Ioaa;
+    use formation_core::reference::Slot;
+    use formation_core::sensor::scan;
     let s = scenario();
     let obstacles = s.obstacle_points();
     // The leader's true poses of the whole run of paper-part3 and the sensor's scans from them
@@ -158,8 +158,8 @@ fn sim_tick(c: &mut Criterion) {
 }
 
 fn safety(c: &mut Criterion) {
-    use shared::safety::{SafetyFilter, SafetyParams, Surroundings};
-    use shared::sensor::scan;
+    use formation_core::safety::{SafetyFilter, SafetyParams, Surroundings};
+    use formation_core::sensor::scan;
     let obstacles = [nalgebra::Vector2::new(2.0, 0.3), nalgebra::Vector2::new(3.0, -2.0)];
     let others = [nalgebra::Vector2::new(-1.0, 1.2), nalgebra::Vector2::new(-1.1, -1.3)];
     let mut f = SafetyFilter::new(SafetyParams::default(), 0.6, 0.01, 5.0, 10.0);

@@ -1,7 +1,7 @@
 //! What every process binary shares: the arguments that join a run, the scenario, and the exit
 //! code convention (0 ok, 1 runtime failure, 2 bad usage or input).
 
-use crate::scenario::{Scenario, ScenarioError};
+use formation_core::scenario::{Scenario, ScenarioError};
 use std::process::ExitCode;
 
 /// The arguments that join a process to a run.

@@ -69,6 +69,16 @@ impl KanayamaGains {
     }
 }
 
+impl KanayamaGains {
+    /// The same law `f` times faster: k_x and k_θ times f, k_y times f². Linearised about a
+    /// straight reference at speed v, the heading-lateral loop ë_y + k_θ ė_y + k_y v² e_y = 0
+    /// keeps its damping ratio and gets f times the natural frequency, and e_x decays at f·k_x.
+    /// Any positive gains keep Kanayama et al.'s Lyapunov function decreasing.
+    pub fn faster(self, f: f64) -> Self {
+        Self { kx: self.kx * f, ky: self.ky * f * f, ktheta: self.ktheta * f }
+    }
+}
+
 /// The tracking error (e_x, e_y, e_θ) in the robot's frame (Kanayama's).
 #[inline]
 pub fn robot_frame_error(s: &Pose, r: &Pose) -> (f64, f64, f64) {
@@ -232,11 +242,42 @@ mod tests {
     }
 
     #[test]
+    fn the_faster_law_keeps_the_damping_and_comes_back_sooner() {
+        // From 0.6 m beside a straight reference (what the safety layer leaves a follower
+        // with), time to within 0.05 m under the law alone, saturated.
+        let t = 0.01;
+        let back = |g: &KanayamaGains| {
+            let mut r = Pose::new(0.0, 0.0, 0.0);
+            let mut s = Pose::new(-0.3, 0.6, 0.0);
+            let u_r = Command::new(0.98, 0.0);
+            for j in 0..3000 {
+                s = step(&s, &sat(kanayama(&s, &Reference { pose: r, input: u_r }, g)), t);
+                r = step(&r, &u_r, t);
+                if (s.xy() - r.xy()).norm() < 0.05 {
+                    return j as f64 * t;
+                }
+            }
+            f64::INFINITY
+        };
+        let g = gains();
+        let f = g.faster(3.0);
+        let zeta = |g: &KanayamaGains| g.ktheta / (2.0 * 0.98 * g.ky.sqrt());
+        assert!((zeta(&g) - zeta(&f)).abs() < 1e-12);
+        let (slow, fast) = (back(&g), back(&f));
+        assert!(fast < 0.5 * slow, "{fast} s against {slow} s");
+    }
+
+    #[test]
     fn lyapunov_function_never_increases_from_large_errors() {
         // V = ½ ln(1 + ρ²) + (1 − cos e_θ)/k_y along the saturated closed loop, from errors of
         // metres and every heading: V̇ ≤ 0 holds in continuous time; a 1 ms step keeps the
         // discretisation error below the tolerance.
-        let g = gains();
+        for g in [gains(), gains().faster(3.0)] {
+            lyapunov_decreases(&g);
+        }
+    }
+
+    fn lyapunov_decreases(g: &KanayamaGains) {
         let t = 0.001;
         let v_of = |s: &Pose, r: &Pose| {
             let (ex, ey, et) = robot_frame_error(s, r);
@@ -251,7 +292,7 @@ mod tests {
             let mut v = v0;
             for j in 0..40_000 {
                 let u_r = Command::new(0.98, 0.3 * (j as f64 * t).sin());
-                let u = sat(kanayama(&s, &Reference { pose: r, input: u_r }, &g));
+                let u = sat(kanayama(&s, &Reference { pose: r, input: u_r }, g));
                 s = step(&s, &u, t);
                 r = step(&r, &u_r, t);
                 let v1 = v_of(&s, &r);

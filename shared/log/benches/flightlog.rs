@@ -5,9 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // Benchmark code.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use shared::codec;
-use shared::flightlog::{FORMAT_VERSION, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame, parse_log};
-use shared::scenario::TimingMode;
+use formation_core::scenario::TimingMode;
+use formation_log::codec;
+use formation_log::flightlog::{FORMAT_VERSION, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame, parse_log};
 use std::hint::black_box;
 
 fn frame(robots: usize, tick: u64) -> LogRecord {

@@ -1,9 +1,11 @@
-//! The library every formation process links: the paper's mathematics as pure functions, the
-//! scenario format, the in-process simulator, the messages and the
-//! iceoryx2 transport of the multi-process system.
+//! The pure core of formation: the paper's mathematics as pure functions, the per-tick
+//! controllers, the scenario format and the in-process simulator. No IPC, no command line:
+//! nalgebra, serde, toml and rand only, so everything here builds and tests on its own.
 //!
 //! The controller is the observer-based leader-following formation control with obstacle
-//! avoidance of `../shared/paper/observer-formation-control.md`, read as `SPEC.md` says.
+//! avoidance of `../shared/paper/observer-formation-control.md`, read as `SPEC.md` says. The
+//! flight log is `formation-log`; what crosses processes (payloads, iceoryx2, the process
+//! arguments) is `formation-ipc`.
 //!
 //! # Layout
 //! - [`angle`]: heading wrap to [-π, π).
@@ -15,10 +17,11 @@
 //! - [`filter`]: the shape set-point filter.
 //! - [`faults`]: fault injection specs and the supervision policy.
 //! - [`ioaa`]: IOAA (Table 1, Steps 1-8, Remark 2) as a state machine.
-//! - [`sensor`]: obstacle-relative states, range-limited.
+//! - [`sensor`]: obstacle-relative states, range-limited; a held scan and its deadline.
 //! - [`controllers`]: the leader's and a follower's per-tick controllers.
-//! - [`plant`]: true states and measurements.
+//! - [`plant`]: true states and measurements, and the plant's rule for late commands.
 //! - [`scenario`]: scenario files, validation, `--set`, the embedded scenarios.
+//! - [`hosts`]: the `[hosts]` section: processes spread over several machines.
 //! - [`sim`]: the in-process simulator.
 //! - [`sweep`]: random obstacle fields in both safety modes, on all cores.
 //! - [`record`]: `trajectory.csv` rows and `summary.json`.
@@ -26,32 +29,22 @@
 //! - [`tracking`]: `filter` mode's tracking law from any error, blended with the LQR.
 //! - [`safe_slot`]: `filter` mode's slots moved out of obstacle and robot clearance.
 //! - [`route`]: `filter` mode's shortest way round obstacles to a follower's slot.
+//! - [`watch`]: a follower's rule for a lost leader.
 //! - [`pacing`]: `filter` mode's formation feedback: the leader's reference waits for followers.
-//! - [`codec`]: the one module that knows bincode.
-//! - [`flightlog`]: the flight log of multi-process runs.
-//! - [`messages`]: the `#[repr(C)]` payloads that cross processes.
-//! - [`transport`]: iceoryx2 namespaces, services and QoS, the timerfd.
-//! - [`process`]: arguments and exit codes shared by the process binaries.
 
 pub mod angle;
-pub mod codec;
 pub mod control;
 pub mod controllers;
 pub mod ekf;
 pub mod faults;
 pub mod filter;
-pub mod flightlog;
 pub mod hosts;
 pub mod ioaa;
-pub mod latency;
-pub mod messages;
 pub mod model;
 pub mod pacing;
 pub mod plant;
-pub mod process;
 pub mod record;
 pub mod reference;
-pub mod remote;
 pub mod riccati;
 pub mod route;
 pub mod safe_slot;
@@ -61,4 +54,4 @@ pub mod sensor;
 pub mod sim;
 pub mod sweep;
 pub mod tracking;
-pub mod transport;
+pub mod watch;

@@ -5,8 +5,8 @@ use crate::control::{Correction, gain_control};
 use crate::ekf::Ekf;
 use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
-use crate::pacing::{Pacing, PacingParams, formation_error};
-use crate::reference::{Reference, slot_point, through_points};
+use crate::pacing::{Pacing, PacingParams, feasible_rate, formation_error};
+use crate::reference::{Reference, follower_reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
 use crate::safe_slot::{Disc, SlotGuard};
 use crate::safety::{Intervention, SafetyFilter, Surroundings};
@@ -88,6 +88,10 @@ fn track(solver: &mut LqrSolver, est: &Pose, r: &Reference, t: f64) -> (Command,
     }
 }
 
+/// `filter` mode: the share of `[limits] v_max` and `omega_max` a slot may need at most
+/// ([`feasible_rate`]); the rest is the follower's to catch up with.
+const FEASIBLE: f64 = 0.8;
+
 /// The leader: gain control on its reference, corrective control at a constraint switch, IOAA.
 #[derive(Debug, Clone)]
 pub struct LeaderController {
@@ -116,6 +120,8 @@ pub struct LeaderController {
     switched: bool,
     /// Followers the plant has lost (left out of the formation error).
     lost: Vec<bool>,
+    /// Armed when ticks were skipped (a restart, a stop): the plant braked the leader meanwhile.
+    soft: SoftStart,
     out: LeaderOutput,
 }
 
@@ -166,6 +172,7 @@ impl LeaderController {
             progress: 0.0,
             switched: false,
             lost: vec![false; scenario.followers.len()],
+            soft: SoftStart::default(),
             out: LeaderOutput {
                 msg: LeaderMsg {
                     tick: 0,
@@ -235,6 +242,7 @@ impl LeaderController {
                     self.progress += sigma;
                 }
                 self.ekf.restart(*z);
+                self.soft.arm();
             }
             // The first tick: the reference's time is the run's.
             None => self.progress = k as f64,
@@ -254,7 +262,17 @@ impl LeaderController {
         let sigma = match &mut self.pacing {
             Some(p) => {
                 let e = formation_error(&est, self.ioaa.slots().iter().map(SlotState::slot), others, &self.lost);
-                p.update(e, plan.v.at(times.at(kappa)), t)
+                // The slots' inputs at the full rate, followers not lost (SPEC §1's reference).
+                let (u0, u1) = (plan.at(times.at(kappa)), plan.at(times.at(kappa + 1.0)));
+                let slots = self.ioaa.slots().iter().zip(&self.lost).filter(|(_, lost)| !**lost);
+                let inputs = slots.map(|(s, _)| follower_reference(&self.base, &u0, &u1, &s.slot(), t).input);
+                let lim = &self.limits;
+                let cap = feasible_rate(
+                    std::iter::once(u0).chain(inputs).map(|u| (u.x, u.y)),
+                    FEASIBLE * lim.v_max,
+                    FEASIBLE * lim.omega_max,
+                );
+                p.update(e, plan.v.at(times.at(kappa)), t, cap)
             }
             None => 1.0,
         };
@@ -311,6 +329,10 @@ impl LeaderController {
             }
         }
         let u = saturate(u, &self.limits);
+        let u = match self.last_u {
+            Some(from) => self.soft.limit(u, from, &self.limits, t),
+            None => u,
+        };
         let (u, safety) = match &mut self.safety {
             Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
             None => (u, Intervention::None),
@@ -388,8 +410,18 @@ fn matching_gains(scenario: &Scenario) -> KanayamaGains {
     let k = LqrSolver::new(h, n)
         .solve(&crate::model::jacobian_state(&r, &u, t), &crate::model::jacobian_input(&r, t))
         .map_or_else(|_| Matrix2x3::zeros(), |l| l.k);
-    KanayamaGains::matching(&k, v0)
+    KanayamaGains::matching(&k, v0).faster(RECOVERY_BANDWIDTH)
 }
+
+/// `filter` mode: how much faster than the LQR the large-error tracking law converges
+/// ([`KanayamaGains::faster`]). Matched to the LQR (1) a follower pushed 0.6 m off its slot by
+/// the safety layer took 4-5 s to come back, and that lag was most of the formation RMS of a
+/// typical obstacle field (median field 0.17 m against 0.015 m in `paper` mode, sweep seed
+/// 424242). 3 took the RMS mean of 200 fields from 0.27 to 0.14 m (seed 7) and from 0.24 to
+/// 0.12 m (424242); on seeds never used to choose it, 20261216 and 5150, from 0.22 to 0.11 and
+/// 0.23 to 0.12 m. 4 and 6 gave no more (0.14-0.15 m on seed 7). Near the reference the LQR is
+/// used alone, so this changes nothing there.
+const RECOVERY_BANDWIDTH: f64 = 3.0;
 
 impl Recovery {
     fn new(scenario: &Scenario) -> Self {
@@ -477,6 +509,48 @@ fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
     path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
+/// After a resume (the leader back, a restarted or stopped process, ticks missed) the command
+/// moves from what the plant last applied by at most `[limits] a_max`·T and `alpha_max`·T a
+/// tick, until the controller's own command has been reached for [`SoftStart::RELEASE`] ticks
+/// in a row; from then on it is not touched. Without it a follower braked to a stop while its
+/// leader was restarted asked for 3 m/s at once when the leader came back (38-60 m/s² and
+/// 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²). The safety layer
+/// comes after it and may still brake harder.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SoftStart {
+    /// Ticks in a row the limit has not bound, while armed.
+    free: u32,
+    armed: bool,
+}
+
+impl SoftStart {
+    /// Ticks in a row without the limit binding after which it lets go.
+    pub const RELEASE: u32 = 20;
+
+    /// Armed: the next commands change within the limits.
+    pub fn arm(&mut self) {
+        *self = Self { free: 0, armed: true };
+    }
+
+    /// Whether it is armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// `u`, moved from `from` (the command the plant applied last) by at most a_max·T and
+    /// alpha_max·T while armed.
+    pub fn limit(&mut self, u: Command, from: Command, limits: &Limits, t: f64) -> Command {
+        if !self.armed {
+            return u;
+        }
+        let (dv, dw) = (limits.a_max * t, limits.alpha_max * t);
+        let out = Command::new(u.x.clamp(from.x - dv, from.x + dv), u.y.clamp(from.y - dw, from.y + dw));
+        self.free = if out == u { self.free + 1 } else { 0 };
+        self.armed = self.free < Self::RELEASE;
+        out
+    }
+}
+
 /// A follower: observers of itself and of the leader (eqs. (3)-(7)), the feasible reference
 /// to its slot (SPEC §1), LQR gain control (eqs. (11)-(16)).
 #[derive(Debug, Clone)]
@@ -497,6 +571,7 @@ pub struct FollowerController {
     last_out: Option<FollowerOutput>,
     safety: Option<SafetyFilter>,
     recovery: Option<Recovery>,
+    soft: SoftStart,
 }
 
 impl FollowerController {
@@ -520,6 +595,7 @@ impl FollowerController {
             last_out: None,
             safety: scenario.safety_filter(),
             recovery: (scenario.safety.mode == SafetyMode::Filter).then(|| Recovery::new(scenario)),
+            soft: SoftStart::default(),
         }
     }
 
@@ -541,6 +617,7 @@ impl FollowerController {
     pub fn resume_own(&mut self, z: &Pose) {
         self.own.restart(*z);
         self.last_u = None;
+        self.soft.arm();
         if let Some(r) = &mut self.recovery {
             r.guard.reset();
         }
@@ -564,6 +641,7 @@ impl FollowerController {
         self.leader.restart(*leader_z);
         self.last_leader_u = None;
         self.last_leader_plan = None;
+        self.soft.arm();
     }
 
     /// The leader is lost: keep observing itself and come to a safe stop, braking within
@@ -594,6 +672,7 @@ impl FollowerController {
             None => (u, Intervention::None),
         };
         self.last_u = Some(u);
+        self.applied = u;
         let prev = self.last_out;
         let out = FollowerOutput {
             u,
@@ -658,12 +737,13 @@ impl FollowerController {
             Some(rec) => rec.command(&own, &reference, u, others),
             None => u,
         };
-        let u = saturate(u, &self.limits);
+        let u = self.soft.limit(saturate(u, &self.limits), self.applied, &self.limits, t);
         let (u, safety) = match &mut self.safety {
             Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
             None => (u, Intervention::None),
         };
         self.last_u = Some(u);
+        self.applied = u; // until the plant says otherwise (set_applied)
         self.last_leader_u = Some(leader.u);
         let out = FollowerOutput {
             u,
@@ -739,6 +819,55 @@ mod tests {
             pose = step(&pose, &u, s.period);
         }
         assert_eq!(ctrl.pace(), 1.0);
+    }
+
+    #[test]
+    fn a_soft_start_ramps_within_the_limits_then_lets_go() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let (lim, t) = (s.limits, s.period);
+        let mut soft = SoftStart::default();
+        // Not armed: untouched.
+        assert_eq!(soft.limit(Command::new(3.0, -4.0), Command::zeros(), &lim, t), Command::new(3.0, -4.0));
+        soft.arm();
+        let want = Command::new(3.0, -4.0);
+        let mut from = Command::zeros();
+        let mut ticks = 0;
+        while soft.armed() {
+            let u = soft.limit(want, from, &lim, t);
+            assert!((u.x - from.x).abs() <= lim.a_max * t + 1e-12 && (u.y - from.y).abs() <= lim.alpha_max * t + 1e-12);
+            from = u;
+            ticks += 1;
+            assert!(ticks < 1000);
+        }
+        // 3 m/s at 2 m/s² takes 150 ticks (the last of them reaches the target, so it counts
+        // as free), then RELEASE ticks on target in all.
+        assert_eq!(from, want);
+        assert!((149..=150).contains(&(ticks - SoftStart::RELEASE as usize)), "{ticks}");
+    }
+
+    #[test]
+    fn a_follower_whose_leader_comes_back_starts_within_the_limits() {
+        // f1 stands 1 m behind its slot (the plant braked it while the leader was away); the
+        // leader is back at full speed. Its first commands ramp up within a_max and alpha_max.
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let mut f = FollowerController::new(&s, 0);
+        let mut leader = Pose::new(5.0, 5.0, 0.0);
+        let slot = SlotState::at(crate::reference::Slot { l: s.followers[0].l, phi: s.followers[0].phi });
+        let mut z = Pose::new(5.0 - 1.5 * 0.5 - 1.0, 5.0 + 1.5 * 0.866, 0.0);
+        f.resume(&z, &leader);
+        f.set_applied(Command::zeros(), Command::new(0.98, 0.0));
+        let mut prev = Command::zeros();
+        for _ in 0..100 {
+            let view = LeaderView { z: leader, u: Command::new(0.98, 0.0), u_next: Command::new(0.98, 0.0), slot };
+            let u = f.step(&z, &view, &[], &[]).u;
+            assert!((u.x - prev.x).abs() <= s.limits.a_max * s.period + 1e-9, "{prev} -> {u}");
+            assert!((u.y - prev.y).abs() <= s.limits.alpha_max * s.period + 1e-9, "{prev} -> {u}");
+            z = step(&z, &u, s.period);
+            leader = step(&leader, &Command::new(0.98, 0.0), s.period);
+            f.set_applied(u, Command::new(0.98, 0.0));
+            prev = u;
+        }
+        assert!(prev.x > 0.98, "not catching up: {prev}");
     }
 
     #[test]

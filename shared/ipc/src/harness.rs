@@ -1,0 +1,98 @@
+//! The loop every input-driven process runs on (`obstacle-sensor`, `leader`, `follower`, and
+//! the benchmark floor's roles of them): one listened-to input whose event wakes the process,
+//! other inputs read as latest values, and one watch timer re-armed on every wake-up.
+//!
+//! The wake-up policy, written once: the process sleeps in its WaitSet until the trigger's
+//! event or the watch timer; each wake-up acknowledges what fired, drains the trigger's
+//! notifications and calls the process's [`Step`], which reads its inputs, does its tick if it
+//! has one, and says when to look again at the latest. The timer fires only when the trigger
+//! is late (pacing a wait, a brake, a retry), and it bounds the cost of a lost iceoryx2
+//! notification (SPEC §9) to one such wait. The first error ends the loop and is returned;
+//! SIGTERM or SIGINT end it with `Ok`.
+
+use crate::process::keep_going;
+use crate::transport::{self, Inlet, Ipc, Reader, Timer, Topic, TransportError};
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ZeroCopySend;
+use std::fmt::Debug;
+
+/// The newest sample of a topic, kept in its own buffer: [`Latest::refresh`] takes what came
+/// since the last look (the older ones are dropped), [`Latest::get`] gives the newest so far.
+#[derive(Debug)]
+pub struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
+    reader: Reader<T>,
+    value: Box<T>,
+    have: bool,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Latest<T> {
+    /// Reads `topic` (never woken by it); `zero` fills the buffer until a sample comes.
+    pub fn open(node: &Node<Ipc>, topic: &Topic, zero: T) -> Result<Self, TransportError> {
+        Ok(Self::from_reader(Reader::open(node, topic)?, zero))
+    }
+
+    /// A latest value over `reader`.
+    pub fn from_reader(reader: Reader<T>, zero: T) -> Self {
+        Self { reader, value: Box::new(zero), have: false }
+    }
+
+    /// Takes every sample that came since the last look; returns whether any did.
+    pub fn refresh(&mut self) -> Result<bool, TransportError> {
+        let got = self.reader.latest(&mut self.value)?;
+        self.have |= got;
+        Ok(got)
+    }
+
+    /// The newest sample so far, if one came.
+    pub fn get(&self) -> Option<&T> {
+        self.have.then_some(&*self.value)
+    }
+}
+
+/// The input whose event wakes the process: its latest value (for the step) and its listener
+/// (for [`run`]). `zero` fills the buffer until a sample comes.
+pub fn trigger<T: Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+    zero: T,
+) -> Result<(Latest<T>, Listener<Ipc>), TransportError> {
+    let (reader, listener) = Inlet::open(node, topic)?.split();
+    Ok((Latest::from_reader(reader, zero), listener))
+}
+
+/// What a process does at a wake-up.
+pub trait Step {
+    /// Reads the inputs, does this wake-up's work, and returns the monotonic time (ns, as
+    /// [`transport::now_ns`]) by which to look again if the trigger stays silent. `now_ns` is
+    /// the time of the wake-up.
+    fn on_wake(&mut self, now_ns: i64) -> anyhow::Result<i64>;
+}
+
+/// Runs `step` on the wake-ups of `trigger` (the listener of the step's trigger input, from
+/// [`trigger`]) and of the watch timer until SIGTERM/SIGINT (then `Ok`) or the step's first
+/// error. The first look is at `first_ns`; `what` names the loop in errors.
+pub fn run(what: &str, trigger: &Listener<Ipc>, first_ns: i64, step: &mut impl Step) -> anyhow::Result<()> {
+    let ws = transport::waitset()?;
+    let gt = ws.attach_notification(trigger).map_err(transport::err("attach the trigger"))?;
+    let watch = Timer::new()?;
+    let gw = ws.attach_notification(&watch).map_err(transport::err("attach the watch timer"))?;
+    watch.fire_at(first_ns)?;
+    let mut failure = None;
+    transport::wait_and_process(&ws, |id| {
+        let mut wake = || -> anyhow::Result<()> {
+            if id.has_event_from(&gw) {
+                watch.ack();
+            }
+            if id.has_event_from(&gt) {
+                trigger.try_wait(|_| {}).map_err(transport::err("drain the trigger"))?;
+            }
+            let next = step.on_wake(transport::now_ns())?;
+            watch.fire_at(next)?;
+            Ok(())
+        };
+        keep_going(wake(), &mut failure)
+    })
+    .map_err(transport::err(what))?;
+    failure.map_or(Ok(()), Err)
+}
