@@ -103,7 +103,9 @@ fn kill_and_rejoin(mode: &str) {
     // While lost, f1 is braked (never accelerated) to a stop.
     let f1: Vec<&(f64, String, [f64; 5])> =
         r.iter().filter(|x| x.1 == "f1" && x.0 > detected && x.0 < restarted).collect();
-    assert!(!f1.is_empty());
+    // A plant that woke late detects the loss late, and a restart at once can then come
+    // within a tick of it: nothing to check in between, but only then.
+    assert!(!f1.is_empty() || restarted - detected < 0.02, "no f1 row between {detected} and {restarted}");
     for w in f1.windows(2) {
         assert!(w[1].2[4].abs() <= w[0].2[4].abs() + 1e-12, "braking: {:?}", w);
     }

@@ -558,6 +558,7 @@ pub struct FollowerController {
     index: usize,
     period: f64,
     filter_omega: f64,
+    shape_speed: f64,
     limits: Limits,
     own: Ekf,
     leader: Ekf,
@@ -584,6 +585,7 @@ impl FollowerController {
             index,
             period: scenario.period,
             filter_omega: scenario.ioaa.filter_omega,
+            shape_speed: scenario.ioaa_config().shape_speed,
             limits: scenario.limits,
             own: Ekf::new(Pose::from(f.estimate.unwrap_or(f.initial)), noise),
             leader: Ekf::new(scenario.leader_estimate(), noise),
@@ -706,8 +708,8 @@ impl FollowerController {
             self.leader.update(&leader.z);
         }
         let s0 = leader.slot;
-        let s1 = s0.advanced(self.filter_omega, t);
-        let s2 = s1.advanced(self.filter_omega, t);
+        let s1 = s0.advanced(self.filter_omega, self.shape_speed, t);
+        let s2 = s1.advanced(self.filter_omega, self.shape_speed, t);
         let l0 = self.leader.s;
         let own = self.own.s;
         // The slot points at k, k+1, k+2 (with a constant shape these are SPEC §1's

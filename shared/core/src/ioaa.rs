@@ -10,7 +10,11 @@
 //!   the obstacle at d_r + d_s + margin; the obstacle's offset from the shifted path then puts it
 //!   in part two or three, so Steps 6/7 move the follower on that side clear as well.
 //! - Steps 4-5: with obstacles in part two and part three, l_d = l_ob − (4d_r + 3d_s); l_d < 0
-//!   gives the single column (φ_i = π, l_i cumulative: l2 = l1 + l2).
+//!   gives the single column (φ_i = π, l2 = l1 + l2). With more than two followers (beyond
+//!   the paper) the k-th in order of nominal distance (k = 0, 1, ...) takes l_(k) + k·l_(0): its
+//!   own distance plus one nearest-follower spacing per follower ahead of it. For two this is
+//!   the paper's rule; the cumulative sum l_(0) + ... + l_(k), the other reading of it, put the
+//!   last of an 8-follower wedge 31 m behind the leader and sent it 25 m back in 3 s.
 //! - Step 6: φ1 ≥ π − asin((y1 − d_r − d_s − margin)/l1); Step 7 with SPEC's corrected sign:
 //!   φ2 ≤ π − asin((y2 + d_r + d_s + margin)/l2). Both sides and l_d ≥ 0: both.
 //! - Remark 2: if the target slots bring two followers closer than d_s + margin, the farther one
@@ -46,6 +50,9 @@ pub struct IoaaConfig {
     pub margin: f64,
     /// ω_n of the shape set-point filter (rad/s).
     pub filter_omega: f64,
+    /// The fastest a slot may move relative to the leader while the shape changes (m/s; see
+    /// [`SlotState::advanced`]); `f64::INFINITY` in `paper` mode.
+    pub shape_speed: f64,
     /// Duration of the Step 3 detour's sideways ramp (s).
     pub detour_time: f64,
     /// T_c (s).
@@ -257,10 +264,28 @@ impl SlotState {
 
     /// The state one tick later with the same target (what the followers use for p_d,k+1 and
     /// p_d,k+2, so the reference stays feasible while the shape moves).
-    pub fn advanced(&self, omega_n: f64, t: f64) -> Self {
+    ///
+    /// `shape_speed` caps how fast the slot may move relative to the leader (m/s):
+    /// where the filtered step of l and φ would carry the slot point l(cos φ, sin φ) further
+    /// than `shape_speed · t`, both steps and both rates are scaled down by the same factor, so
+    /// the slot moves along the filter's path at that speed. `f64::INFINITY` is the filter
+    /// alone (`paper` mode).
+    pub fn advanced(&self, omega_n: f64, shape_speed: f64, t: f64) -> Self {
         let mut s = *self;
         s.l.step(self.target.l, omega_n, t);
         s.phi.step(self.target.phi, omega_n, t);
+        if shape_speed.is_finite() {
+            let point = |l: f64, phi: f64| Vector2::new(l * phi.cos(), l * phi.sin());
+            let moved = (point(s.l.value, s.phi.value) - point(self.l.value, self.phi.value)).norm();
+            let reach = shape_speed * t;
+            if moved > reach {
+                let k = reach / moved;
+                s.l.value = self.l.value + k * (s.l.value - self.l.value);
+                s.phi.value = self.phi.value + k * (s.phi.value - self.phi.value);
+                s.l.rate *= k;
+                s.phi.rate *= k;
+            }
+        }
         s
     }
 }
@@ -441,9 +466,9 @@ impl Ioaa {
             s.target = *t;
         }
         self.scratch = sc;
-        let (w, t) = (self.cfg.filter_omega, self.cfg.period);
+        let (w, c, t) = (self.cfg.filter_omega, self.cfg.shape_speed, self.cfg.period);
         for s in &mut self.slots {
-            *s = s.advanced(w, t);
+            *s = s.advanced(w, c, t);
         }
         for e in &mut self.events {
             e.l_d = l_d;
@@ -531,10 +556,9 @@ impl Ioaa {
                 // Step 5: single column, in order of nominal distance.
                 let mut order: Vec<usize> = (0..targets.len()).collect();
                 order.sort_by(|&a, &b| self.nominal[a].l.total_cmp(&self.nominal[b].l).then(a.cmp(&b)));
-                let mut acc = 0.0;
-                for i in order {
-                    acc += self.nominal[i].l;
-                    targets[i] = Slot { l: acc, phi: PI };
+                let first = order.first().map_or(0.0, |&i| self.nominal[i].l);
+                for (rank, i) in order.into_iter().enumerate() {
+                    targets[i] = Slot { l: self.nominal[i].l + rank as f64 * first, phi: PI };
                 }
                 return (IoaaMode(mode | IoaaMode::SINGLE_COLUMN), l_d);
             }
@@ -663,6 +687,7 @@ mod tests {
             d_l: 4.0,
             margin: 0.1,
             filter_omega: 2.5,
+            shape_speed: f64::INFINITY,
             detour_time: 2.0,
             period: 0.01,
             clear_all: false,
@@ -751,6 +776,48 @@ mod tests {
         assert_eq!(d[0].l_d, None);
         assert!((d[1].l_d.unwrap() + 0.5).abs() < 1e-6, "{:?}", d[1].l_d);
         assert!(d[1].decision.has(IoaaMode::SINGLE_COLUMN));
+    }
+
+    #[test]
+    fn single_column_of_more_than_two_spaces_by_the_nearest_follower() {
+        let shape = [
+            Slot { l: 1.5, phi: 2.4 },
+            Slot { l: 1.5, phi: 3.9 },
+            Slot { l: 3.0, phi: 2.4 },
+            Slot { l: 3.0, phi: 3.9 },
+        ];
+        let mut ioaa = Ioaa::new(cfg(), shape.to_vec());
+        let leader = Pose::new(2.0, 11.0, FRAC_PI_2);
+        let mut scan = Vec::new();
+        crate::sensor::scan(&leader, &[Vector2::new(1.0, 14.0), Vector2::new(3.1, 14.0)], 4.0, &mut scan);
+        ioaa.step(0, &leader, &scan, &mut || straight_plan(leader));
+        assert!(ioaa.mode().has(IoaaMode::SINGLE_COLUMN), "{:?}", ioaa.mode());
+        let l: Vec<f64> = ioaa.slots().iter().map(|s| s.target.l).collect();
+        assert_eq!(l, [1.5, 3.0, 6.0, 7.5]);
+        assert!(ioaa.slots().iter().all(|s| s.target.phi == PI));
+    }
+
+    #[test]
+    fn shape_speed_caps_how_fast_a_slot_moves_and_it_still_arrives() {
+        let (w, c, t) = (2.5, 1.0, 0.01);
+        let point = |s: &SlotState| Vector2::new(s.l.value * s.phi.value.cos(), s.l.value * s.phi.value.sin());
+        let mut s = SlotState::at(Slot { l: 6.0, phi: 2.4 });
+        s.target = Slot { l: 12.0, phi: PI };
+        let (mut fastest, mut prev_l) = (0.0f64, s.l.value);
+        for _ in 0..3000 {
+            let next = s.advanced(w, c, t);
+            fastest = fastest.max((point(&next) - point(&s)).norm() / t);
+            assert!(next.l.value >= prev_l && next.l.value <= 12.0 + 1e-12, "monotone, no overshoot");
+            prev_l = next.l.value;
+            s = next;
+        }
+        assert!(fastest <= c + 1e-9 && fastest > 0.99 * c, "{fastest}");
+        assert!((s.l.value - 12.0).abs() < 1e-6 && (s.phi.value - PI).abs() < 1e-6, "{s:?}");
+        // Uncapped, the same change moves the slot at up to 6.2 m/s.
+        let mut u = SlotState::at(Slot { l: 6.0, phi: 2.4 });
+        u.target = s.target;
+        let next = (0..40).fold(u, |u, _| u.advanced(w, f64::INFINITY, t));
+        assert!(point(&next).metric_distance(&point(&u)) > 2.0);
     }
 
     #[test]

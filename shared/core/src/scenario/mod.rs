@@ -410,6 +410,10 @@ pub struct IoaaParams {
     /// ω_n of the shape set-point filter (rad/s).
     #[serde(default = "default_filter_omega")]
     pub filter_omega: f64,
+    /// `filter` mode: the fastest a slot may move relative to the leader while the shape
+    /// changes (m/s).
+    #[serde(default = "default_shape_speed")]
+    pub shape_speed: f64,
     /// Duration of the Step 3 sideways ramp (s).
     #[serde(default = "default_detour_time")]
     pub detour_time: f64,
@@ -423,6 +427,7 @@ impl Default for IoaaParams {
             d_l: default_d_l(),
             margin: default_margin(),
             filter_omega: default_filter_omega(),
+            shape_speed: default_shape_speed(),
             detour_time: default_detour_time(),
         }
     }
@@ -442,6 +447,9 @@ fn default_margin() -> f64 {
 }
 fn default_filter_omega() -> f64 {
     2.5
+}
+fn default_shape_speed() -> f64 {
+    1.0
 }
 fn default_detour_time() -> f64 {
     2.0
@@ -655,6 +663,7 @@ impl Scenario {
             d_l: self.ioaa.d_l,
             margin: self.ioaa.margin,
             filter_omega: self.ioaa.filter_omega,
+            shape_speed: if self.safety.mode == SafetyMode::Filter { self.ioaa.shape_speed } else { f64::INFINITY },
             detour_time: self.ioaa.detour_time,
             period: self.period,
             clear_all: self.safety.mode == SafetyMode::Filter,
