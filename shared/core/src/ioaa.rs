@@ -55,6 +55,9 @@ pub struct IoaaConfig {
     pub shape_speed: f64,
     /// Duration of the Step 3 detour's sideways ramp (s).
     pub detour_time: f64,
+    /// `filter` mode: the detour's sideways rate stays about this or below (m/s): a longer
+    /// shift takes a longer ramp instead of a steeper one. `f64::INFINITY` in `paper` mode.
+    pub detour_speed: f64,
     /// T_c (s).
     pub period: f64,
     /// `filter` mode: the Step 3 detour clears every active obstacle, not only the one in part
@@ -297,10 +300,47 @@ struct Ramp {
     to: f64,
     start: u64,
     len: u64,
+    /// Lateral rate and acceleration at `start` (m per ramp length, and per its square): a
+    /// ramp that takes over from one still moving continues it, C², instead of starting from
+    /// rest (`filter` mode; both 0 in `paper` mode, whose ramp is the plain smoothstep).
+    v0: f64,
+    a0: f64,
 }
 
 impl Ramp {
+    fn at_rest(from: f64, to: f64, start: u64, len: u64) -> Self {
+        Self { from, to, start, len, v0: 0.0, a0: 0.0 }
+    }
+
+    /// Position, and the derivatives in m/tick and m/tick², at `tick`.
+    fn state(&self, tick: u64) -> (f64, f64, f64) {
+        if tick <= self.start || self.len == 0 {
+            return if tick <= self.start {
+                let l = self.len.max(1) as f64;
+                (self.from, self.v0 / l, self.a0 / (l * l))
+            } else {
+                (self.to, 0.0, 0.0)
+            };
+        }
+        let l = self.len as f64;
+        let x = (tick - self.start) as f64 / l;
+        if x >= 1.0 {
+            return (self.to, 0.0, 0.0);
+        }
+        let (h, v, a) = (self.to - self.from, self.v0, self.a0);
+        let c3 = 10.0 * h - 6.0 * v - 1.5 * a;
+        let c4 = -15.0 * h + 8.0 * v + 1.5 * a;
+        let c5 = 6.0 * h - 3.0 * v - 0.5 * a;
+        let p = self.from + x * (v + x * (0.5 * a + x * (c3 + x * (c4 + x * c5))));
+        let dp = v + x * (a + x * (3.0 * c3 + x * (4.0 * c4 + x * 5.0 * c5)));
+        let ddp = a + x * (6.0 * c3 + x * (12.0 * c4 + x * 20.0 * c5));
+        (p, dp / l, ddp / (l * l))
+    }
+
     fn offset(&self, tick: u64) -> f64 {
+        if self.v0 != 0.0 || self.a0 != 0.0 {
+            return self.state(tick).0;
+        }
         if tick <= self.start || self.len == 0 {
             return if tick <= self.start { self.from } else { self.to };
         }
@@ -311,6 +351,22 @@ impl Ramp {
         // Quintic smoothstep: C² so the leader's ω stays continuous.
         let s = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
         self.from + (self.to - self.from) * s
+    }
+
+    /// `filter` mode: a ramp from where this one is at `tick` to `to`, continuing its motion
+    /// (C²), `1.875 |to − from| / speed` long (the peak rate of a smoothstep from rest over
+    /// that is `speed`, m/s), and never shorter than `min_len` ticks. A ramp that must first
+    /// undo a move the other way goes back faster than `speed` (at most about as fast as the
+    /// move it undoes): a minimum-jerk ramp carrying its initial rate overshoots further the
+    /// longer it is made, so no length bounds that.
+    fn retarget(&self, tick: u64, to: f64, min_len: u64, speed: f64, period: f64) -> Self {
+        let (_, dv, da) = self.state(tick);
+        let from = self.offset(tick);
+        let need =
+            if speed.is_finite() && speed > 0.0 { (1.875 * (to - from).abs() / (speed * period)).ceil() } else { 0.0 };
+        let len = (need as u64).max(min_len).max(1);
+        let l = len as f64;
+        Self { from, to, start: tick, len, v0: dv * l, a0: da * l * l }
     }
 }
 
@@ -356,7 +412,7 @@ impl Ioaa {
             slots,
             tracks: Vec::new(),
             mode: IoaaMode::default(),
-            detour: Ramp { from: 0.0, to: 0.0, start: 0, len: 0 },
+            detour: Ramp::at_rest(0.0, 0.0, 0, 0),
             detour_cause: None,
             events: Vec::new(),
             scratch: Scratch::default(),
@@ -488,15 +544,14 @@ impl Ioaa {
             }));
             let to = shortest_shift(ys, r, self.detour.to);
             if to != self.detour.to {
-                let from = self.detour.offset(tick);
-                self.detour = Ramp { from, to, start: tick, len };
+                self.detour = self.detour.retarget(tick, to, len, self.cfg.detour_speed, self.cfg.period);
             }
             return;
         }
         if let Some(c) = self.detour_cause {
             if !matches!(self.tracks.get(usize::from(c)), Some(Track::Active { .. })) {
                 let from = self.detour.offset(tick);
-                self.detour = Ramp { from, to: 0.0, start: tick, len };
+                self.detour = Ramp::at_rest(from, 0.0, tick, len);
                 self.detour_cause = None;
             }
         }
@@ -509,7 +564,7 @@ impl Ioaa {
             if let Some((i, y)) = cause {
                 let to = if y >= 0.0 { y - d } else { y + d };
                 let from = self.detour.offset(tick);
-                self.detour = Ramp { from, to, start: tick, len };
+                self.detour = Ramp::at_rest(from, to, tick, len);
                 self.detour_cause = Some(i as u16);
             }
         }
@@ -689,6 +744,7 @@ mod tests {
             filter_omega: 2.5,
             shape_speed: f64::INFINITY,
             detour_time: 2.0,
+            detour_speed: f64::INFINITY,
             period: 0.01,
             clear_all: false,
         }
@@ -818,6 +874,32 @@ mod tests {
         u.target = s.target;
         let next = (0..40).fold(u, |u, _| u.advanced(w, f64::INFINITY, t));
         assert!(point(&next).metric_distance(&point(&u)) > 2.0);
+    }
+
+    #[test]
+    fn a_retargeted_detour_continues_smoothly_and_keeps_its_sideways_speed() {
+        let (t, speed) = (0.01, 0.4);
+        let first = Ramp::at_rest(0.0, 0.9, 0, 200);
+        // Half way, the detour is sent to the other side.
+        let second = first.retarget(100, -1.0, 200, speed, t);
+        let (p0, v0, a0) = first.state(100);
+        let (p1, v1, a1) = second.state(100);
+        assert!((p0 - p1).abs() < 1e-12 && (v0 - v1).abs() < 1e-12 && (a0 - a1).abs() < 1e-12);
+        assert_eq!(first.offset(100).to_bits(), second.offset(100).to_bits());
+        let rates: Vec<f64> = (100..100 + second.len).map(|k| (second.offset(k + 1) - second.offset(k)) / t).collect();
+        let fastest = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+        // It starts at the first ramp's 0.84 m/s to the left, stops, and goes right no faster
+        // than that; a ramp from rest keeps to `speed`.
+        assert!((rates[0] - v0 / t).abs() < 0.01, "{} {}", rates[0], v0 / t);
+        assert!(fastest <= v0 / t * 1.01, "{fastest}");
+        let calm = Ramp::at_rest(0.0, 0.0, 0, 0).retarget(0, 1.9, 200, speed, t);
+        let calm_peak = (0..calm.len).map(|k| (calm.offset(k + 1) - calm.offset(k)).abs() / t).fold(0.0, f64::max);
+        assert!(calm_peak <= speed * 1.001 && calm_peak > 0.99 * speed, "{calm_peak}");
+        // From 0.45 m (half way to 0.9) to −1.0: 1.45 m.
+        assert!((second.len as f64 * t - 1.875 * 1.45 / speed).abs() < 0.02, "{} ticks", second.len);
+        assert_eq!(second.offset(100 + second.len), -1.0);
+        // Without a speed, the minimum length is kept.
+        assert_eq!(first.retarget(100, -1.0, 200, f64::INFINITY, t).len, 200);
     }
 
     #[test]

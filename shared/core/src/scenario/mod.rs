@@ -417,6 +417,9 @@ pub struct IoaaParams {
     /// Duration of the Step 3 sideways ramp (s).
     #[serde(default = "default_detour_time")]
     pub detour_time: f64,
+    /// `filter` mode: the detour's sideways rate stays about this or below (m/s).
+    #[serde(default = "default_detour_speed")]
+    pub detour_speed: f64,
 }
 
 impl Default for IoaaParams {
@@ -429,6 +432,7 @@ impl Default for IoaaParams {
             filter_omega: default_filter_omega(),
             shape_speed: default_shape_speed(),
             detour_time: default_detour_time(),
+            detour_speed: default_detour_speed(),
         }
     }
 }
@@ -450,6 +454,9 @@ fn default_filter_omega() -> f64 {
 }
 fn default_shape_speed() -> f64 {
     1.0
+}
+fn default_detour_speed() -> f64 {
+    0.4
 }
 fn default_detour_time() -> f64 {
     2.0
@@ -665,6 +672,7 @@ impl Scenario {
             filter_omega: self.ioaa.filter_omega,
             shape_speed: if self.safety.mode == SafetyMode::Filter { self.ioaa.shape_speed } else { f64::INFINITY },
             detour_time: self.ioaa.detour_time,
+            detour_speed: if self.safety.mode == SafetyMode::Filter { self.ioaa.detour_speed } else { f64::INFINITY },
             period: self.period,
             clear_all: self.safety.mode == SafetyMode::Filter,
         }

@@ -61,6 +61,8 @@ impl Scenario {
         non_negative("ioaa.margin", self.ioaa.margin, "a margin")?;
         positive("ioaa.filter_omega", self.ioaa.filter_omega, "a frequency")?;
         positive("ioaa.detour_time", self.ioaa.detour_time, "a duration")?;
+        positive("ioaa.shape_speed", self.ioaa.shape_speed, "a speed")?;
+        positive("ioaa.detour_speed", self.ioaa.detour_speed, "a speed")?;
         all("leader.initial", &self.leader.initial, finite)?;
         if let Some(e) = &self.leader.estimate {
             all("leader.estimate", e, finite)?;
