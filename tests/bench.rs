@@ -106,7 +106,9 @@ fn a_tiny_run_writes_every_key() {
     let remote = &v["remote"];
     check_percentiles(&remote["loop"], "remote.loop");
     check_percentiles(&remote["local_loop"], "remote.local_loop");
-    assert!(num(&remote["loop"]["samples"], "remote.loop.samples") >= 150.0, "{remote}");
+    // 200 ticks in 2 s; a loaded machine (both CI runs of 2026-12-16: 115 and 139) loses some
+    // loop samples to late ticks, so at least half.
+    assert!(num(&remote["loop"]["samples"], "remote.loop.samples") >= 100.0, "{remote}");
     assert!(remote["bridge_dropped"].as_object().is_some_and(|d| d.values().all(|x| x == 0)), "{remote}");
     let md = std::fs::read_to_string(&md).unwrap();
     assert!(md.contains("loop/floor") && md.contains("| 2 | 6 |"), "{md}");
