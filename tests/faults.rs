@@ -457,22 +457,16 @@ fn a_stopped_sensor_is_bridged_for_half_a_second_then_the_robots_are_braked() {
     ];
     let run = run_to_end("sensor-stop", &args, 120);
     let s = &run.summary;
-    // Back within 0.05 m at the end on a machine that keeps 100 Hz. Where the plant itself
-    // wakes late (p99 of 14-18 ms with debug builds on a 2-vCPU VM, the same on the commit
-    // before this check was relaxed), f1 comes back from the braking weaving round its slot,
-    // 0.1-0.8 m away at the end in 2 of 3 runs: a known defect (see the note on issue 14),
-    // so there it must only be near its slot.
-    let p99 = s["timing"]["wakeup_latency_us"]["p99"].as_f64().unwrap_or(0.0);
-    let back = if p99 < 5000.0 { 0.05 } else { 1.5 };
-    if p99 >= 5000.0 {
-        eprintln!("plant wake-up p99 {p99:.0} µs: final deviation checked to {back} m only");
-    }
+    // Back within 0.05 m at the end, on a quiet machine and on a loaded one alike (a plant
+    // waking 13-18 ms late at p99 with debug builds on a 2-vCPU VM: there the soft start was
+    // armed at every missed tick and, never letting go, kept f1 weaving 0.1-1.5 m off its slot
+    // to the end; issue 14).
     for name in ["leader", "f1", "f2"] {
         // 0.5 s of the second outage, plus the 3 misses that tell the plant, plus what a
         // loaded machine adds; well below the 1.3 s that both outages would cost unbridged.
         let lost = s["timing"]["lost_ticks"][name].as_u64().unwrap();
         assert!((40..=90).contains(&lost), "{name}: lost for {lost} ticks: {s}");
-        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < back, "{name}: {s}");
+        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
     }
     assert_clean(&run.launch);
 }

@@ -152,9 +152,12 @@ impl Follower {
             }
             // A restarted follower, or one that missed ticks (stopped, or far too slow): its
             // observers start again from this tick's measurements.
-            if self.resume || skipped {
+            if self.resume {
                 self.ctrl.resume(&z, &Pose::from(l.z));
                 self.resume = false;
+            } else if skipped {
+                let missed = last.map_or(0, |t| k - t - 1);
+                self.ctrl.catch_up(&z, &Pose::from(l.z), missed, m.lost[slot] != 0);
             }
             self.last = Some(k);
             let out = self.ctrl.step(&z, &l.view(slot - 1), &self.readings, &self.others);

@@ -131,6 +131,7 @@ impl Step for Leader {
         self.others.clear();
         self.others.extend(m.z[1..m.robots as usize].iter().map(|p| nalgebra::Vector2::new(p[0], p[1])));
         self.ctrl.set_applied(formation_core::model::Command::new(m.applied[0][0], m.applied[0][1]));
+        self.ctrl.set_braked(m.lost[0] != 0);
         let out = self.ctrl.step(k, &z, &self.readings, &self.others);
         self.state.fill(&out.msg, [out.reference.x, out.reference.y], out.gain_fallback);
         self.state_out.send(&self.state)?;

@@ -120,8 +120,10 @@ pub struct LeaderController {
     switched: bool,
     /// Followers the plant has lost (left out of the formation error).
     lost: Vec<bool>,
-    /// Armed when ticks were skipped (a restart, a stop): the plant braked the leader meanwhile.
+    /// Armed when ticks were skipped while the plant braked the leader (a restart, a stop).
     soft: SoftStart,
+    /// Whether the plant is braking the leader (the measurement's lost flag).
+    braked: bool,
     out: LeaderOutput,
 }
 
@@ -173,6 +175,7 @@ impl LeaderController {
             switched: false,
             lost: vec![false; scenario.followers.len()],
             soft: SoftStart::default(),
+            braked: false,
             out: LeaderOutput {
                 msg: LeaderMsg {
                     tick: 0,
@@ -221,6 +224,13 @@ impl LeaderController {
         }
     }
 
+    /// Whether the plant counts the leader as lost and brakes it (the measurement's flag):
+    /// after skipped ticks the soft start is armed only then; a plant that held the last
+    /// command leaves nothing to ramp.
+    pub fn set_braked(&mut self, braked: bool) {
+        self.braked = braked;
+    }
+
     /// The IOAA state.
     pub fn ioaa(&self) -> &Ioaa {
         &self.ioaa
@@ -242,7 +252,9 @@ impl LeaderController {
                     self.progress += sigma;
                 }
                 self.ekf.restart(*z);
-                self.soft.arm();
+                if self.braked {
+                    self.soft.arm();
+                }
             }
             // The first tick: the reference's time is the run's.
             None => self.progress = k as f64,
@@ -481,13 +493,17 @@ impl Recovery {
 }
 
 /// The leader's input for the second slot step in `filter` mode: its applied command u_l,k
-/// moved on by the plan's own change since the last tick (u_l,k+1 planned now minus the plan
-/// for k sent last tick), or u_l,k alone when there is no last plan. A leader correcting an
-/// error keeps most of its correction from one tick to the next, so this is what it will
-/// apply; the plan alone (the paper's u_l,k+1) is not. ([`FollowerController::step`].)
-fn next_leader_input(u: &Command, u_next: &Command, last_plan: Option<&Command>) -> Command {
+/// moved on by the plan's own change per tick since the last plan this follower saw (u_l,k+1
+/// planned now minus the plan sent `age` ticks ago, over `age`), or u_l,k alone when there is
+/// no last plan. A leader correcting an error keeps most of its correction from one tick to
+/// the next, so this is what it will apply; the plan alone (the paper's u_l,k+1) is not.
+/// ([`FollowerController::step`].) Over a missed tick the change is per tick too: two ticks'
+/// change taken as one kinks the slot's predicted path (a reference turn rate of about
+/// |Δω| l / (v T), 2.3 rad/s for f2 of paper-part3 from a plan change of 0.009 rad/s a tick),
+/// and a follower missing a tick in 15 drifted 2-4 cm off its slot (issue 14).
+fn next_leader_input(u: &Command, u_next: &Command, last_plan: Option<&Command>, age: u64) -> Command {
     match last_plan {
-        Some(p) => u + (u_next - p),
+        Some(p) => u + (u_next - p) / age.max(1) as f64,
         None => *u,
     }
 }
@@ -509,17 +525,26 @@ fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
     path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
-/// After a resume (the leader back, a restarted or stopped process, ticks missed) the command
+/// After a resume (the leader back, a restarted process, a robot the plant braked) the command
 /// moves from what the plant last applied by at most `[limits] a_max`·T and `alpha_max`·T a
 /// tick, until the controller's own command has been reached for [`SoftStart::RELEASE`] ticks
-/// in a row; from then on it is not touched. Without it a follower braked to a stop while its
-/// leader was restarted asked for 3 m/s at once when the leader came back (38-60 m/s² and
-/// 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²). The safety layer
-/// comes after it and may still brake harder.
+/// in a row, and for no longer than the ramp the gap at its first tick needs plus
+/// [`SoftStart::GRACE`] ticks; from then on it is not touched. Without it a follower braked to
+/// a stop while its leader was restarted asked for 3 m/s at once when the leader came back
+/// (38-60 m/s² and 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²).
+/// A slew limit inside the loop adds lag: where the recovery law's demand changes faster than
+/// the limit the loop weaves round the slot, and that kept the demand from being met, so
+/// without the bound on its length it never let go (re-armed at every tick a loaded machine
+/// missed, it kept f1 of paper-part3 1-2 m off its slot for a whole run: issue 14). A tick
+/// missed while the plant held the last command is no reason to arm it
+/// ([`FollowerController::catch_up`]). The safety layer comes after it and may still brake
+/// harder.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SoftStart {
     /// Ticks in a row the limit has not bound, while armed.
     free: u32,
+    /// Ticks left before it lets go whatever the demand, from its first tick on.
+    left: Option<u32>,
     armed: bool,
 }
 
@@ -527,9 +552,12 @@ impl SoftStart {
     /// Ticks in a row without the limit binding after which it lets go.
     pub const RELEASE: u32 = 20;
 
+    /// How many ticks beyond the ramp the gap at its first tick needs it may last.
+    pub const GRACE: u32 = 50;
+
     /// Armed: the next commands change within the limits.
     pub fn arm(&mut self) {
-        *self = Self { free: 0, armed: true };
+        *self = Self { free: 0, left: None, armed: true };
     }
 
     /// Whether it is armed.
@@ -544,6 +572,15 @@ impl SoftStart {
             return u;
         }
         let (dv, dw) = (limits.a_max * t, limits.alpha_max * t);
+        let left = self.left.get_or_insert_with(|| {
+            let ramp = ((u.x - from.x).abs() / dv).max((u.y - from.y).abs() / dw).ceil();
+            (ramp.min(f64::from(u32::MAX / 2)) as u32).saturating_add(Self::GRACE)
+        });
+        if *left == 0 {
+            self.armed = false;
+            return u;
+        }
+        *left -= 1;
         let out = Command::new(u.x.clamp(from.x - dv, from.x + dv), u.y.clamp(from.y - dw, from.y + dw));
         self.free = if out == u { self.free + 1 } else { 0 };
         self.armed = self.free < Self::RELEASE;
@@ -567,8 +604,10 @@ pub struct FollowerController {
     /// What the plant last applied to this follower (the brake ramps down from it).
     applied: Command,
     last_leader_u: Option<Command>,
-    /// The leader's plan u_l,k+1 of the last tick (`filter` mode's slot prediction).
+    /// The leader's plan u_l,k+1 of the last tick this follower ran (`filter` mode's slot
+    /// prediction), and how many ticks before this one that was.
     last_leader_plan: Option<Command>,
+    plan_age: u64,
     last_out: Option<FollowerOutput>,
     safety: Option<SafetyFilter>,
     recovery: Option<Recovery>,
@@ -594,6 +633,7 @@ impl FollowerController {
             applied: Command::zeros(),
             last_leader_u: None,
             last_leader_plan: None,
+            plan_age: 1,
             last_out: None,
             safety: scenario.safety_filter(),
             recovery: (scenario.safety.mode == SafetyMode::Filter).then(|| Recovery::new(scenario)),
@@ -623,6 +663,27 @@ impl FollowerController {
         if let Some(r) = &mut self.recovery {
             r.guard.reset();
         }
+    }
+
+    /// `missed` ticks were missed (this process stopped, or far too slow): both observers start
+    /// again from this tick's measurements. If the plant has been braking this robot meanwhile
+    /// (`braked`, the measurement's lost flag) it is a [`Self::resume`] (the soft start armed,
+    /// the leader's last plan and the tracked point forgotten). If it held the last command
+    /// (a tick or two a loaded machine missed) the rest is kept: there is nothing to ramp, and
+    /// the leader's plan from before the gap, spread over it, still predicts its next command
+    /// ([`next_leader_input`]). Resuming at every such miss (arming the soft start, dropping
+    /// the plan) kept f1 of paper-part3 weaving 1-2 m round its slot for whole realtime runs
+    /// (issue 14).
+    pub fn catch_up(&mut self, z: &Pose, leader_z: &Pose, missed: u64, braked: bool) {
+        if braked {
+            self.resume(z, leader_z);
+            return;
+        }
+        self.own.restart(*z);
+        self.last_u = None;
+        self.leader.restart(*leader_z);
+        self.last_leader_u = None;
+        self.plan_age = missed + 1;
     }
 
     /// The commands the plant actually applied since the last tick to this follower and to the
@@ -723,10 +784,11 @@ impl FollowerController {
         // 24 rad/s. `filter` mode predicts the leader's next command instead
         // ([`next_leader_input`]).
         let next = match &self.recovery {
-            Some(_) => next_leader_input(&leader.u, &leader.u_next, self.last_leader_plan.as_ref()),
+            Some(_) => next_leader_input(&leader.u, &leader.u_next, self.last_leader_plan.as_ref(), self.plan_age),
             None => leader.u_next,
         };
         self.last_leader_plan = Some(leader.u_next);
+        self.plan_age = 1;
         let l2 = step(&l1, &next, t);
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
         let q = match &mut self.recovery {
@@ -845,6 +907,16 @@ mod tests {
         // as free), then RELEASE ticks on target in all.
         assert_eq!(from, want);
         assert!((149..=150).contains(&(ticks - SoftStart::RELEASE as usize)), "{ticks}");
+        // A demand that keeps running away (a loop weaving under the limit) is let go once the
+        // ramp for the first gap and GRACE ticks are over.
+        soft.arm();
+        let (mut from, mut ticks) = (Command::zeros(), 0);
+        while soft.armed() {
+            from = soft.limit(from + Command::new(0.0, 2.0 * lim.alpha_max * t), from, &lim, t);
+            ticks += 1;
+            assert!(ticks < 1000);
+        }
+        assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 1, "{ticks}");
     }
 
     #[test]

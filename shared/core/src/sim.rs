@@ -434,6 +434,8 @@ mod tests {
             for (i, f) in sim.followers.iter_mut().enumerate() {
                 f.resume(&z[i + 1], &z[0]);
             }
+            // The plant lost the leader too (3 deadlines missed) and braked it.
+            sim.leader.set_braked(true);
             let mut worst: f64 = 0.0;
             while !sim.done() {
                 let t = sim.step();
@@ -444,6 +446,78 @@ mod tests {
         let filter = excursion("filter");
         assert!(filter < 0.1, "filter: {filter} m");
         assert!(excursion("paper") > 0.2, "the paper's slot step no longer shows the excursion");
+    }
+
+    /// paper-part3 to 20 s; the followers' deviation RMS over the last 5 s. From tick 20 each
+    /// follower misses every `every`-th tick (a realtime run on a loaded machine: the plant
+    /// holds its last command and it catches up at the next, as the follower process does);
+    /// at tick `arm_at` f1's soft start is armed.
+    fn missing_ticks(every: Option<u64>, arm_at: Option<u64>) -> f64 {
+        let s = Scenario::load("paper-part3", &["duration=20".into()]).unwrap();
+        let n = s.followers.len();
+        let mut sim = Simulation::new(&s);
+        let obstacles = s.obstacle_points();
+        let (mut z, mut scans) = (Vec::new(), vec![Vec::new(); n + 1]);
+        let (mut applied, mut missed) = (vec![Command::zeros(); n + 1], vec![false; n]);
+        let (mut sum, mut count) = (0.0, 0.0);
+        while !sim.done() {
+            let k = sim.k;
+            sim.plant.measure(&mut z);
+            let truth = sim.plant.states().to_vec();
+            for (p, out) in truth.iter().zip(&mut scans) {
+                scan(p, &obstacles, s.ioaa.d_l, out);
+            }
+            let others: Vec<Vector2<f64>> = z[1..].iter().map(|p| p.xy()).collect();
+            let lo = sim.leader.step(k, &z[0], &scans[0], &others).clone();
+            let mut commands = vec![lo.msg.u];
+            for (i, f) in sim.followers.iter_mut().enumerate() {
+                if every.is_some_and(|e| k >= 20 && k % e == (3 * i as u64) % e) {
+                    missed[i] = true;
+                    commands.push(applied[i + 1]);
+                    continue;
+                }
+                f.set_applied(applied[i + 1], applied[0]);
+                if std::mem::take(&mut missed[i]) {
+                    f.catch_up(&z[i + 1], &z[0], 1, false);
+                }
+                if i == 0 && Some(k) == arm_at {
+                    f.resume_own(&z[1]);
+                }
+                let others: Vec<Vector2<f64>> =
+                    z.iter().enumerate().filter(|(j, _)| *j != i + 1).map(|(_, p)| p.xy()).collect();
+                let out = f.step(&z[i + 1], &lo.msg.view(i), &scans[i + 1], &others);
+                commands.push(out.u);
+                if s.time(k) >= 15.0 {
+                    sum += (truth[i + 1].xy() - out.desired).norm_squared();
+                    count += 1.0;
+                }
+            }
+            sim.plant.integrate(&commands);
+            applied = commands;
+            sim.k += 1;
+        }
+        (sum / count).sqrt()
+    }
+
+    /// Followers that miss a tick now and then (a realtime run on a loaded machine: the plant's
+    /// wake-up p99 is 13-18 ms with debug builds), or whose soft start is armed while they are
+    /// still closing on their slots, settle as if nothing had happened (issue 14). Before: a
+    /// tick missed in 15 left the followers 4 cm off (RMS, against 0.2 cm): the leader's plan
+    /// change over the gap was taken as one tick's and kinked the slots' predicted paths;
+    /// resuming at every miss hid that under the soft start, whose slew limit, never let go,
+    /// kept f1 weaving 1-2 m round its slot in realtime runs.
+    #[test]
+    fn missed_ticks_and_soft_starts_leave_the_formation_as_it_was() {
+        let undisturbed = missing_ticks(None, None);
+        assert!(undisturbed < 0.005, "{undisturbed}");
+        for every in [7, 15, 30] {
+            let missed = missing_ticks(Some(every), None);
+            assert!(missed < undisturbed + 0.002, "a tick missed in {every}: RMS {missed} m against {undisturbed} m");
+        }
+        for at in [20, 61, 150] {
+            let armed = missing_ticks(None, Some(at));
+            assert!(armed < undisturbed + 0.002, "armed at tick {at}: RMS {armed} m against {undisturbed} m");
+        }
     }
 
     /// A wedge of 8 on the part-1 path with no obstacle: its rear row needs 6.9 m/s at the
