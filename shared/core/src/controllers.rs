@@ -671,7 +671,7 @@ impl FollowerController {
     /// the leader's last plan and the tracked point forgotten). If it held the last command
     /// (a tick or two a loaded machine missed) the rest is kept: there is nothing to ramp, and
     /// the leader's plan from before the gap, spread over it, still predicts its next command
-    /// ([`next_leader_input`]). Resuming at every such miss (arming the soft start, dropping
+    /// (`next_leader_input`). Resuming at every such miss (arming the soft start, dropping
     /// the plan) kept f1 of paper-part3 weaving 1-2 m round its slot for whole realtime runs
     /// (issue 14).
     pub fn catch_up(&mut self, z: &Pose, leader_z: &Pose, missed: u64, braked: bool) {
