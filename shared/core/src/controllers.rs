@@ -528,23 +528,29 @@ fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
 /// After a resume (the leader back, a restarted process, a robot the plant braked) the command
 /// moves from what the plant last applied by at most `[limits] a_max`·T and `alpha_max`·T a
 /// tick, until the controller's own command has been reached for [`SoftStart::RELEASE`] ticks
-/// in a row, and for no longer than the ramp the gap at its first tick needs plus
-/// [`SoftStart::GRACE`] ticks; from then on it is not touched. Without it a follower braked to
-/// a stop while its leader was restarted asked for 3 m/s at once when the leader came back
-/// (38-60 m/s² and 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²).
-/// A slew limit inside the loop adds lag: where the recovery law's demand changes faster than
-/// the limit the loop weaves round the slot, and that kept the demand from being met, so
-/// without the bound on its length it never let go (re-armed at every tick a loaded machine
-/// missed, it kept f1 of paper-part3 1-2 m off its slot for a whole run: issue 14). A tick
-/// missed while the plant held the last command is no reason to arm it
-/// ([`FollowerController::catch_up`]). The safety layer comes after it and may still brake
+/// in a row. Once the ramp the gap at its first tick needs and [`SoftStart::GRACE`] ticks more
+/// are over, the limits widen by [`SoftStart::WIDEN`] a tick and it lets go the first tick the
+/// command is reached: it ends in bounded time without a jump (a gap of 5 ticks' limit closes
+/// in 4 ticks, none above 1.8 times the limit). Without it a follower braked to a stop while its
+/// leader was restarted asked for 3 m/s at once when the leader came back (38-60 m/s² and
+/// 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²). A slew limit
+/// inside the loop adds lag: where the recovery law's demand changes faster than the limit the
+/// loop weaves round the slot, and that kept the demand from being met, so without the bound on
+/// its length it never let go (re-armed at every tick a loaded machine missed, it kept f1 of
+/// paper-part3 1-2 m off its slot for a whole run: issue 14). A tick missed while the plant
+/// held the last command arms it for the first gap's ramp only ([`Self::arm_brief`],
+/// [`FollowerController::catch_up`]). The safety layer comes after it and may still brake
 /// harder.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SoftStart {
     /// Ticks in a row the limit has not bound, while armed.
     free: u32,
-    /// Ticks left before it lets go whatever the demand, from its first tick on.
+    /// Ticks left before the limits widen, from its first tick on.
     left: Option<u32>,
+    /// Ticks beyond the first gap's ramp before they widen.
+    grace: u32,
+    /// How much the limits have widened.
+    widened: f64,
     armed: bool,
 }
 
@@ -552,12 +558,21 @@ impl SoftStart {
     /// Ticks in a row without the limit binding after which it lets go.
     pub const RELEASE: u32 = 20;
 
-    /// How many ticks beyond the ramp the gap at its first tick needs it may last.
+    /// How many ticks beyond the ramp the gap at its first tick needs it keeps the limits.
     pub const GRACE: u32 = 50;
+
+    /// By how much the limits widen a tick after that.
+    pub const WIDEN: f64 = 1.2;
 
     /// Armed: the next commands change within the limits.
     pub fn arm(&mut self) {
-        *self = Self { free: 0, left: None, armed: true };
+        *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, armed: true };
+    }
+
+    /// Armed for the ramp its first gap needs only, then widening: a held tick's jump (the
+    /// controller two ticks on from the command the plant held) spread within the limits.
+    pub fn arm_brief(&mut self) {
+        *self = Self { free: 0, left: None, grace: 0, widened: 1.0, armed: true };
     }
 
     /// Whether it is armed.
@@ -566,24 +581,27 @@ impl SoftStart {
     }
 
     /// `u`, moved from `from` (the command the plant applied last) by at most a_max·T and
-    /// alpha_max·T while armed.
+    /// alpha_max·T (times what they have widened) while armed.
     pub fn limit(&mut self, u: Command, from: Command, limits: &Limits, t: f64) -> Command {
         if !self.armed {
             return u;
         }
         let (dv, dw) = (limits.a_max * t, limits.alpha_max * t);
+        let grace = self.grace;
         let left = self.left.get_or_insert_with(|| {
             let ramp = ((u.x - from.x).abs() / dv).max((u.y - from.y).abs() / dw).ceil();
-            (ramp.min(f64::from(u32::MAX / 2)) as u32).saturating_add(Self::GRACE)
+            (ramp.min(f64::from(u32::MAX / 2)) as u32).saturating_add(grace)
         });
-        if *left == 0 {
-            self.armed = false;
-            return u;
+        let widening = *left == 0;
+        if widening {
+            self.widened *= Self::WIDEN;
+        } else {
+            *left -= 1;
         }
-        *left -= 1;
+        let (dv, dw) = (dv * self.widened, dw * self.widened);
         let out = Command::new(u.x.clamp(from.x - dv, from.x + dv), u.y.clamp(from.y - dw, from.y + dw));
         self.free = if out == u { self.free + 1 } else { 0 };
-        self.armed = self.free < Self::RELEASE;
+        self.armed = self.free < if widening { 1 } else { Self::RELEASE };
         out
     }
 }
@@ -669,9 +687,10 @@ impl FollowerController {
     /// again from this tick's measurements. If the plant has been braking this robot meanwhile
     /// (`braked`, the measurement's lost flag) it is a [`Self::resume`] (the soft start armed,
     /// the leader's last plan and the tracked point forgotten). If it held the last command
-    /// (a tick or two a loaded machine missed) the rest is kept: there is nothing to ramp, and
-    /// the leader's plan from before the gap, spread over it, still predicts its next command
-    /// (`next_leader_input`). Resuming at every such miss (arming the soft start, dropping
+    /// (a tick or two a loaded machine missed) the rest is kept: the leader's plan from before
+    /// the gap, spread over it, still predicts its next command (`next_leader_input`), and the
+    /// soft start only spreads the held tick's jump within the limits
+    /// ([`SoftStart::arm_brief`]). Resuming at every such miss (arming the soft start, dropping
     /// the plan) kept f1 of paper-part3 weaving 1-2 m round its slot for whole realtime runs
     /// (issue 14).
     pub fn catch_up(&mut self, z: &Pose, leader_z: &Pose, missed: u64, braked: bool) {
@@ -684,6 +703,9 @@ impl FollowerController {
         self.leader.restart(*leader_z);
         self.last_leader_u = None;
         self.plan_age = missed + 1;
+        if !self.soft.armed() {
+            self.soft.arm_brief();
+        }
     }
 
     /// The commands the plant actually applied since the last tick to this follower and to the
@@ -916,7 +938,9 @@ mod tests {
             ticks += 1;
             assert!(ticks < 1000);
         }
-        assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 1, "{ticks}");
+        // 52 ticks of the limit, then widening by 1.2 a tick: 1.2^4 = 2.07 > 2, the demand's
+        // own rate, so the 4th widened tick reaches it and lets go.
+        assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 4, "{ticks}");
     }
 
     #[test]
