@@ -1,5 +1,5 @@
-//! System tests: they run the real binaries (`cargo build --workspace` first, as the README's
-//! test command does).
+//! System tests: they run the real binaries (`cargo build --workspace --all-targets` first, as
+//! the README's test command does).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Test code: a panic is the failure report.
 

@@ -14,7 +14,11 @@ pub fn bin_dir() -> PathBuf {
 /// The path of binary `name`, failing with a clear message if it has not been built.
 pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(p.exists(), "{} is missing: run `cargo build --workspace` before `cargo test --workspace`", p.display());
+    assert!(
+        p.exists(),
+        "{} is missing: run `cargo build --workspace --all-targets` before `cargo test --workspace`",
+        p.display()
+    );
     p
 }
 
