@@ -94,6 +94,11 @@ pub struct SafetyFilter {
     omega_max: f64,
     hard: Vec<Half>,
     soft: Vec<Half>,
+    /// The body-frame unit normal (pointing away) of each centre condition in `hard`.
+    normals: Vec<Vector2<f64>>,
+    /// The side (+1 left, −1 right, in the body frame) to which the last
+    /// [`SafetyFilter::escape_turn`] that had a clear one sent the robot: kept when the way ahead is blocked head-on, so a robot does not rock between sides.
+    escape_side: f64,
 }
 
 /// What the robot knows around it this tick.
@@ -110,7 +115,17 @@ pub struct Surroundings<'a> {
 impl SafetyFilter {
     /// A filter keeping `d_s` at period `period` within |v| ≤ v_max, |ω| ≤ omega_max.
     pub fn new(params: SafetyParams, d_s: f64, period: f64, v_max: f64, omega_max: f64) -> Self {
-        Self { params, d_s, period, v_max, omega_max, hard: Vec::new(), soft: Vec::new() }
+        Self {
+            params,
+            d_s,
+            period,
+            v_max,
+            omega_max,
+            hard: Vec::new(),
+            soft: Vec::new(),
+            normals: Vec::new(),
+            escape_side: 1.0,
+        }
     }
 
     /// Filters `nominal` (already within the limits).
@@ -124,6 +139,7 @@ impl SafetyFilter {
         let a = self.params.lookahead;
         self.hard.clear();
         self.soft.clear();
+        self.normals.clear();
         let (sin, cos) = env.own.z.sin_cos();
         let e = Vector2::new(cos, sin);
         for r in env.scan {
@@ -131,6 +147,7 @@ impl SafetyFilter {
             let (x, y) = (r.rel.x, r.rel.y);
             let h = x * x + y * y - ds2;
             self.hard.push(Half { a: [-2.0 * t * x, 0.0], b: -gamma * h });
+            self.normals.push(-Vector2::new(x, y) / (x * x + y * y).sqrt().max(1e-9));
             // Look-ahead point: p_a − o = (a − x, −y) in the body frame.
             let (dx, dy) = (a - x, -y);
             let ra = ds + a;
@@ -148,6 +165,9 @@ impl SafetyFilter {
             }
             let h = n2 - dr2;
             self.hard.push(Half { a: [2.0 * t * d.dot(&e), 0.0], b: -gamma * h / 2.0 });
+            // d in the body frame: rotated by −θ.
+            let body = Vector2::new(cos * d.x + sin * d.y, -sin * d.x + cos * d.y);
+            self.normals.push(body / n2.sqrt().max(1e-9));
         }
         let u0 = [nominal.x, nominal.y];
         if self.hard.iter().chain(&self.soft).all(|c| c.holds(u0)) {
@@ -164,18 +184,71 @@ impl SafetyFilter {
             // turning in place moves nothing, and the look-ahead point held a robot facing
             // the one free way out of a corner (an obstacle on one side, a robot at d_s on
             // the other) rocking on the spot for 20 s.
+            // And when they send it back against a nominal drive: between two obstacles less
+            // than 2 (d_s + a) apart they cannot all be met going forward, and the robot
+            // backed and crept at a few cm/s between them for good, its leader's reference
+            // running away (the centre conditions alone let it through).
             let turned = u[1] * u0[1] < 0.0;
-            let stalled = u[0].abs() < STALL_V && (u0[0].abs() > 4.0 * STALL_V || turned);
+            let reversed = u[0] * u0[0] < 0.0 && u0[0].abs() > 4.0 * STALL_V;
+            let stalled = reversed || u[0].abs() < STALL_V && (u0[0].abs() > 4.0 * STALL_V || turned);
             if !stalled {
                 return (Command::new(u[0], u[1]), Intervention::Adjusted);
             }
         }
+        // The centre conditions alone. If they hold a robot that wants to drive still (it is
+        // at d_s, facing into the boundary), the nominal turn would keep it there for good
+        // when it points at a goal behind the obstacle: it turns to the way along the
+        // boundary instead.
+        let wants = u0[0].abs() > 4.0 * STALL_V;
         if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &[]) {
-            return (Command::new(u[0], u[1]), Intervention::Adjusted);
+            let omega = if wants && u[0].abs() < STALL_V { self.escape_turn(u0[0]).unwrap_or(u[1]) } else { u[1] };
+            return (Command::new(u[0], omega), Intervention::Adjusted);
         }
-        (Command::new(0.0, nominal.y.clamp(-self.omega_max, self.omega_max)), Intervention::Braked)
+        let omega = wants.then(|| self.escape_turn(u0[0])).flatten().unwrap_or(nominal.y);
+        (Command::new(0.0, omega.clamp(-self.omega_max, self.omega_max)), Intervention::Braked)
+    }
+
+    /// The turn in place (rad/s) toward the nearest heading along which the centre conditions
+    /// that block a drive in the direction of `v` let the robot move: its direction of travel
+    /// projected onto the tangent of the boundary (the sum of the blocking conditions'
+    /// normals), on the side it already faces (the remembered side when it faces the boundary
+    /// head-on). `None` when no condition blocks it.
+    fn escape_turn(&mut self, v: f64) -> Option<f64> {
+        let s = if v < 0.0 { -1.0 } else { 1.0 };
+        let probe = [s * 4.0 * STALL_V, 0.0];
+        let blocking = self.hard.iter().zip(&self.normals).filter(|(c, _)| !c.holds(probe));
+        let n = blocking.fold(Vector2::zeros(), |acc, (_, n)| acc + n);
+        let n = n.try_normalize(1e-9)?;
+        // The direction of travel in the body frame, and its part along the boundary.
+        let f = Vector2::new(s, 0.0);
+        let mut g = f - n * n.dot(&f);
+        if g.norm() < ESCAPE_HEAD_ON {
+            // The tangent, on the remembered side (left: +y in the body frame).
+            let t = Vector2::new(-n.y, n.x);
+            g = if t.y * self.escape_side >= 0.0 { t } else { -t };
+        } else {
+            self.escape_side = if g.y >= 0.0 { 1.0 } else { -1.0 };
+        }
+        // The heading that travels along g, turned a little outward so the centre conditions
+        // let it move (along the tangent itself, at h = 0, they allow no speed either way),
+        // the opposite heading when reversing.
+        let h = s * (g.normalize() + ESCAPE_OUT * n);
+        let turn = h.y.atan2(h.x);
+        Some((ESCAPE_GAIN * turn).clamp(-self.omega_max, self.omega_max))
     }
 }
+
+/// How fast a robot held at the boundary turns to the way along it (1/s, times the heading
+/// error).
+const ESCAPE_GAIN: f64 = 5.0;
+
+/// How far outward of the tangent the escape heading points (the tangent plus this times the
+/// outward normal: 0.2 is 11°).
+const ESCAPE_OUT: f64 = 0.2;
+
+/// Below this length of its tangential part, the direction of travel counts as head-on into
+/// the boundary (the side is then the remembered one).
+const ESCAPE_HEAD_ON: f64 = 0.2;
 
 /// Below this speed (m/s) a look-ahead-constrained command counts as standing still (while the
 /// nominal one is at least four times as fast).
@@ -294,6 +367,50 @@ mod tests {
         let (u, _) = f.filter(Command::new(-0.19, -5.5), &env);
         assert!(u.y < 0.0, "{u:?}");
         assert!(u.x.abs() < 0.05, "{u:?}");
+    }
+
+    /// Drives from `s` toward `goal` with a nominal pursuit command (1 m/s, turning at 3 times
+    /// the bearing error) through the filter, `ticks` ticks; returns the closest it came to
+    /// the goal and to any obstacle.
+    fn pursue(s: Pose, goal: Vector2<f64>, obstacles: &[Vector2<f64>], ticks: usize) -> (f64, f64) {
+        let mut f = filter();
+        let mut s = s;
+        let mut readings = Vec::new();
+        let (mut to_goal, mut to_obstacle) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..ticks {
+            scan(&s, obstacles, 4.0, &mut readings);
+            let d = goal - s.xy();
+            let bearing = crate::angle::wrap(d.y.atan2(d.x) - s.z);
+            let nominal = Command::new(1.0, (3.0 * bearing).clamp(-10.0, 10.0));
+            let (u, _) = f.filter(nominal, &Surroundings { own: s, others: &[], scan: &readings });
+            s = step(&s, &u, 0.01);
+            to_goal = to_goal.min(d.norm());
+            to_obstacle = obstacles.iter().map(|o| (s.xy() - o).norm()).fold(to_obstacle, f64::min);
+        }
+        (to_goal, to_obstacle)
+    }
+
+    #[test]
+    fn a_robot_held_at_the_boundary_turns_along_it_and_drives_on() {
+        // Field 137 of sweep seed 39972: the leader at d_s below an obstacle, facing past it at
+        // its reference 1.5 m beyond. The look-ahead conditions stalled it, the centre ones
+        // let it turn only as the nominal turn said (into the obstacle, toward the goal): it
+        // stood there for the last 20 s of the run.
+        let o = [Vector2::new(13.6069, 11.0273)];
+        let (to_goal, to_obstacle) = pursue(Pose::new(13.6666, 10.4302, 0.788), Vector2::new(14.56, 11.71), &o, 500);
+        assert!(to_goal < 0.1, "got only within {to_goal} m of the goal");
+        assert!(to_obstacle >= 0.6, "{to_obstacle}");
+    }
+
+    #[test]
+    fn a_gap_narrower_than_the_look_ahead_needs_is_driven_through() {
+        // Field 180 of seed 39972: obstacles 1.79 m apart, wide enough for d_s = 0.6 on both
+        // sides but not for the look-ahead point's d_s + a = 0.9. The look-ahead conditions
+        // kept the leader backing and creeping at a few cm/s between them for good.
+        let o = [Vector2::new(0.0, -0.895), Vector2::new(0.0, 0.895)];
+        let (to_goal, to_obstacle) = pursue(Pose::new(-2.0, 0.1, 0.0), Vector2::new(3.0, 0.0), &o, 800);
+        assert!(to_goal < 0.1, "got only within {to_goal} m of the goal");
+        assert!(to_obstacle >= 0.6, "{to_obstacle}");
     }
 
     proptest! {
