@@ -402,7 +402,13 @@ struct Recovery {
     /// The obstacles' discs and the other robots' (radius `robot_radius`) for the route.
     route_discs: Vec<Disc>,
     robot_radius: f64,
+    /// The reference heading of the last tick the tracked point moved ([`Self::steady`]).
+    heading: Option<f64>,
 }
+
+/// Below this speed (m/s) the tracked point counts as standing still: its heading, the
+/// direction of a step of under 0.1 mm, is kept from before ([`Recovery::steady`]).
+const STILL: f64 = 0.01;
 
 /// From this distance to the tracked point (m) on, a follower whose straight line to it is
 /// blocked by an obstacle's disc goes the shortest way round ([`crate::route`]).
@@ -448,7 +454,27 @@ impl Recovery {
             router: crate::route::Router::default(),
             route_discs: Vec::new(),
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
+            heading: None,
         }
+    }
+
+    /// The reference through the tracked points, made steady where they stand (nearly) still:
+    /// the direction of a step of a few µm is noise, and [`through_points`] turned it into
+    /// headings that flipped by π and ω_r of ±314 rad/s (a slot held in the corner of two
+    /// obstacles' discs, a leader stopped by its own safety layer), which the tracking law
+    /// followed to full speed the wrong way. A still point keeps the heading it last moved
+    /// with and ω_r = 0; ω_r is bounded by `omega_max` (what the robot can follow).
+    fn steady(&mut self, mut r: Reference, omega_max: f64) -> Reference {
+        if r.input.x < STILL {
+            if let Some(h) = self.heading {
+                r.pose.z = h;
+            }
+            r.input.y = 0.0;
+        } else {
+            self.heading = Some(r.pose.z);
+        }
+        r.input.y = r.input.y.clamp(-omega_max, omega_max);
+        r
     }
 
     /// The command: the blend of [`crate::tracking`], or, when the straight line to the tracked
@@ -564,6 +590,9 @@ impl SoftStart {
     /// By how much the limits widen a tick after that.
     pub const WIDEN: f64 = 1.2;
 
+    /// Ticks [`Self::arm_brief`] keeps the limits before they widen.
+    pub const BRIEF: u32 = 2;
+
     /// Armed: the next commands change within the limits.
     pub fn arm(&mut self) {
         *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, armed: true };
@@ -571,8 +600,16 @@ impl SoftStart {
 
     /// Armed for the ramp its first gap needs only, then widening: a held tick's jump (the
     /// controller two ticks on from the command the plant held) spread within the limits.
+    /// The limits hold for [`Self::BRIEF`] ticks, then widen: a held tick's own jump is a
+    /// tick's change or two. Sized from the gap between the law's demand and the applied
+    /// command instead, one that had grown for another reason (the demand jumping) held a
+    /// follower to a_max for up to 3 s, and re-armed at every tick a loaded machine missed (one
+    /// in 7) it never let go: f1 of paper-part3 ran on at 3 m/s while its law asked for
+    /// −3 m/s, 2.5 m past its slot. Already armed, it goes on as it was.
     pub fn arm_brief(&mut self) {
-        *self = Self { free: 0, left: None, grace: 0, widened: 1.0, armed: true };
+        if !self.armed {
+            *self = Self { free: 0, left: Some(Self::BRIEF), grace: 0, widened: 1.0, armed: true };
+        }
     }
 
     /// Whether it is armed.
@@ -680,6 +717,7 @@ impl FollowerController {
         self.soft.arm();
         if let Some(r) = &mut self.recovery {
             r.guard.reset();
+            r.heading = None;
         }
     }
 
@@ -818,6 +856,10 @@ impl FollowerController {
             None => p,
         };
         let reference = through_points(q[0], q[1], q[2], t);
+        let reference = match &mut self.recovery {
+            Some(rec) => rec.steady(reference, self.limits.omega_max),
+            None => reference,
+        };
         let (u, gain_fallback) = track(&mut self.lqr, &own, &reference, t);
         let u = match &mut self.recovery {
             Some(rec) => rec.command(&own, &reference, u, others),
@@ -941,6 +983,53 @@ mod tests {
         // 52 ticks of the limit, then widening by 1.2 a tick: 1.2^4 = 2.07 > 2, the demand's
         // own rate, so the 4th widened tick reaches it and lets go.
         assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 4, "{ticks}");
+    }
+
+    #[test]
+    fn a_tracked_point_standing_still_keeps_its_heading() {
+        // A point moving north, then standing still with µm steps either way (a slot held in
+        // the corner of two discs): through_points gives headings that flip by π and ω_r of
+        // ±314 rad/s; the follower's reference keeps the heading it had and ω_r = 0.
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let mut rec = Recovery::new(&s);
+        let t = s.period;
+        let p = |y: f64| Vector2::new(1.0, y);
+        let moving = rec.steady(through_points(p(0.0), p(0.01), p(0.02), t), 10.0);
+        assert!((moving.pose.z - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        for j in 0..10 {
+            let e = if j % 2 == 0 { 1e-6 } else { -1e-6 };
+            let raw = through_points(p(0.02), p(0.02 + e), p(0.02), t);
+            assert!(raw.input.y.abs() > 300.0, "{raw:?}");
+            let r = rec.steady(raw, 10.0);
+            assert_eq!((r.pose.z, r.input.y), (moving.pose.z, 0.0));
+        }
+        // A turn faster than the robot can follow is bounded.
+        let sharp = rec.steady(through_points(p(0.0), p(0.01), Vector2::new(0.99, 0.01), t), 10.0);
+        assert_eq!(sharp.input.y, 10.0);
+    }
+
+    #[test]
+    fn a_brief_soft_start_lets_go_within_a_few_ticks_whatever_the_gap() {
+        // A held tick (arm_brief) while the law's demand is 6 m/s and 20 rad/s away from the
+        // applied command, re-armed every 7 ticks as a loaded machine's misses would: the
+        // command reaches the demand within 30 ticks (sized from the gap it took 300).
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let (lim, t) = (s.limits, s.period);
+        let mut soft = SoftStart::default();
+        let want = Command::new(-3.0, 10.0);
+        let mut from = Command::new(3.0, -10.0);
+        let mut reached = None;
+        for k in 0..100 {
+            if k % 7 == 0 {
+                soft.arm_brief();
+            }
+            from = soft.limit(want, from, &lim, t);
+            if from == want && reached.is_none() {
+                reached = Some(k);
+            }
+        }
+        let reached = reached.unwrap_or_else(|| panic!("never reached the demand: {from}"));
+        assert!(reached < 30, "reached the demand after {reached} ticks");
     }
 
     #[test]

@@ -134,9 +134,17 @@ pub struct Blend {
     pub far: f64,
 }
 
+/// The LQR alone within 0.05 m and 0.1 rad of the reference (0.05 m is where a follower counts
+/// as back in formation), the faster tracking law from twice that. With the LQR up to 0.25 m
+/// and 0.5 rad, a follower the safety layer had pushed 0.2-0.3 m off came back at the LQR's
+/// own rate (k_x ≈ 1/s: 3-4 s to within 0.05 m), and that was most of a typical obstacle
+/// field's formation RMS: the 200-field sweeps of seeds 39972 and 7 went from 0.111 and 0.114 m
+/// mean to 0.083 and 0.091 m, the median re-forming time from 2.3-2.7 s to 0.8 s (0.1 m and
+/// 0.2 rad gave 0.090 and 0.096 m). Fields never used to choose it: see the README's sweep
+/// table.
 impl Default for Blend {
     fn default() -> Self {
-        Self { near: 0.25, near_heading: 0.5, far: 1.0 }
+        Self { near: 0.05, near_heading: 0.1, far: 1.0 }
     }
 }
 
@@ -336,7 +344,7 @@ mod tests {
         let b = Blend::default();
         let r = Reference { pose: Pose::new(1.0, 2.0, 0.3), input: Command::new(0.98, 0.1) };
         let lqr = Command::new(1.234, -0.567);
-        let (u, w) = b.mix(&Pose::new(1.1, 2.1, 0.4), &r, lqr, &g);
+        let (u, w) = b.mix(&Pose::new(1.02, 2.03, 0.35), &r, lqr, &g);
         assert_eq!((u, w), (lqr, 0.0));
         // 1.5 m off (between `far` and 2 `far`): Kanayama's law and pursuit, half each.
         let off = Pose::new(-0.5, 2.0, 0.3);
@@ -348,7 +356,7 @@ mod tests {
         let (u, w) = b.mix(&far, &r, lqr, &g);
         assert_eq!(w, 1.0);
         assert_eq!(u, pursuit(&far, &r, &g));
-        let mid = Pose::new(1.0 - 0.375, 2.0, 0.3);
+        let mid = Pose::new(1.0 - 1.5 * b.near, 2.0, 0.3);
         let (_, w) = b.mix(&mid, &r, lqr, &g);
         assert!((w - 0.5).abs() < 1e-12, "{w}");
     }
