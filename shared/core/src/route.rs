@@ -93,17 +93,21 @@ impl Router {
             discs.iter().all(|d| {
                 // The start's edges may leave the discs it is in (not go deeper); the goal's
                 // may enter the discs it is in (a tracked point still catching up with its
-                // pushed-out slot).
-                let from_start = if i == 0 {
-                    Some(b)
-                } else if j == 0 {
-                    Some(a)
-                } else {
-                    None
+                // pushed-out slot), but no deeper than the goal: a goal on the far side of a
+                // disc, a hair inside it, let an edge run straight through the disc.
+                let other = |end: usize| {
+                    if i == end {
+                        Some(b)
+                    } else if j == end {
+                        Some(a)
+                    } else {
+                        None
+                    }
                 };
-                match from_start {
-                    Some(other) if inside(start, d) => leaves(start, other, d),
-                    _ => ((i == 1 || j == 1) && inside(goal, d)) || !segment_hits(a, b, d),
+                match (other(0), other(1)) {
+                    (Some(o), _) if inside(start, d) => leaves(start, o, d),
+                    (_, Some(o)) if inside(goal, d) => leaves(goal, o, d),
+                    _ => !segment_hits(a, b, d),
                 }
             })
         };

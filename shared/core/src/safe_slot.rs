@@ -18,8 +18,11 @@
 //! tick k, k+1 and k+2 projected in order (each from the directions the previous one left),
 //! the reference through them (SPEC §1's [`crate::reference::through_points`]) is feasible.
 //! Overlapping discs are handled by repeating the projections (alternating projections onto
-//! the circles, at most 12 passes).
+//! the circles, at most 12 passes); a tracked point the projections hold in place (heading
+//! through a disc, or caught where two overlapping discs meet) goes along the shortest way
+//! round them ([`crate::route`]).
 
+use crate::route::Router;
 use nalgebra::Vector2;
 
 /// A disc the tracked slot must stay out of.
@@ -32,17 +35,81 @@ pub struct Disc {
 }
 
 /// The tracked point of one follower, remembered while it differs from the slot.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct SlotGuard {
     last: Option<Vector2<f64>>,
+    router: Router,
+}
+
+/// The point `d` (m) along the polyline `path` from its start (its end if it is shorter).
+fn advance(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
+    let mut left = d;
+    for w in path.windows(2) {
+        let seg = (w[1] - w[0]).norm();
+        if seg >= left {
+            return w[0] + (w[1] - w[0]) * (left / seg.max(1e-12));
+        }
+        left -= seg;
+    }
+    path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
 /// Projection passes over the discs (overlapping discs need several).
 const PASSES: usize = 12;
 
-/// The nearest point to `p` outside every disc, by alternating radial projections onto the
-/// circles of the discs `p` is in (exact for one disc; a few passes for overlapping ones).
+/// The nearest point to `p` outside every disc. The boundary of the union of discs is made of
+/// circle arcs and the points where two circles cross, so the nearest point outside is the
+/// nearest, among the radial projections of `p` onto each circle and the crossings of each
+/// pair, of those outside every disc. (Alternating projections alone, as before, bounce
+/// forever along the line through two centres for a point on it: the slot half-way between
+/// two overlapping discs stayed inside one.) Walled in (no candidate outside), the
+/// alternating projections' last point.
 pub fn push_out(p: Vector2<f64>, discs: &[Disc]) -> Vector2<f64> {
+    let outside = |q: Vector2<f64>| discs.iter().all(|d| (q - d.centre).norm() >= d.radius - 1e-9);
+    if outside(p) {
+        return p;
+    }
+    let mut best: Option<(Vector2<f64>, f64)> = None;
+    let mut consider = |q: Vector2<f64>| {
+        let c = (q - p).norm_squared();
+        if best.is_none_or(|(_, b)| c < b) && outside(q) {
+            best = Some((q, c));
+        }
+    };
+    for (i, d) in discs.iter().enumerate() {
+        let r = p - d.centre;
+        let n = r.norm();
+        consider(d.centre + d.radius * if n > 1e-9 { r / n } else { Vector2::new(1.0, 0.0) });
+        for e in &discs[i + 1..] {
+            for x in crossings(d, e) {
+                consider(x);
+            }
+        }
+    }
+    match best {
+        Some((q, _)) => q,
+        None => alternate(p, discs),
+    }
+}
+
+/// The points where the circles of `a` and `b` cross (none if they do not).
+fn crossings(a: &Disc, b: &Disc) -> impl Iterator<Item = Vector2<f64>> {
+    let d = b.centre - a.centre;
+    let l = d.norm();
+    let ok = l > 1e-12 && l < a.radius + b.radius && l > (a.radius - b.radius).abs();
+    let (x, h, u) = if ok {
+        let x = (l * l + a.radius * a.radius - b.radius * b.radius) / (2.0 * l);
+        (x, (a.radius * a.radius - x * x).max(0.0).sqrt(), d / l)
+    } else {
+        (0.0, 0.0, Vector2::zeros())
+    };
+    let m = a.centre + u * x;
+    let n = Vector2::new(-u.y, u.x) * h;
+    [m + n, m - n].into_iter().filter(move |_| ok)
+}
+
+/// Alternating radial projections onto the circles of the discs the point is in.
+fn alternate(p: Vector2<f64>, discs: &[Disc]) -> Vector2<f64> {
     let mut q = p;
     for _ in 0..PASSES {
         let mut moved = false;
@@ -75,8 +142,18 @@ impl SlotGuard {
     }
 
     /// One step of the tracked point from `from` toward the slot point `p`: toward
-    /// [`push_out`] of `p` by at most `step` (m), then pushed out itself.
-    fn chase(from: Option<Vector2<f64>>, p: Vector2<f64>, discs: &[Disc], step: f64) -> Vector2<f64> {
+    /// [`push_out`] of `p` by at most `step` (m), then pushed out itself; where the straight
+    /// line to it is blocked it goes `step` along the shortest way round the discs
+    /// ([`crate::route`]). Going round the nearest disc on the target's side instead left a
+    /// point in such a corner with nowhere to go: it stood there 2 s while its slot went round
+    /// the pair, then jumped 3 m to it (sweep seed 39972, field 139).
+    fn chase(
+        router: &mut Router,
+        from: Option<Vector2<f64>>,
+        p: Vector2<f64>,
+        discs: &[Disc],
+        step: f64,
+    ) -> Vector2<f64> {
         let target = push_out(p, discs);
         let Some(q) = from else { return target };
         let d = target - q;
@@ -84,25 +161,18 @@ impl SlotGuard {
         if n <= step {
             return target;
         }
-        let next = push_out(q + d * (step / n), discs);
-        if (next - q).norm() >= 0.5 * step {
-            return next;
+        if crate::route::clear(q, target, discs) {
+            return push_out(q + d * (step / n), discs);
         }
-        // Heading straight through a disc (the projection undoes the step): go round it
-        // instead, along the tangent of the disc the point is on, on the side of the target
-        // (the left one when the target is dead ahead).
-        let Some(c) = discs.iter().min_by(|a, b| {
-            ((q - a.centre).norm() - a.radius).abs().total_cmp(&((q - b.centre).norm() - b.radius).abs())
-        }) else {
-            return next;
-        };
-        let r = q - c.centre;
-        let tangent = Vector2::new(-r.y, r.x) / r.norm().max(1e-9);
-        let side = if tangent.dot(&d) < 0.0 { -1.0 } else { 1.0 };
-        let round = push_out(q + tangent * (side * step), discs);
-        // Caught in the corner where two discs overlap: neither way moves it, so it goes to
-        // the slot's own pushed-out point at once (the one jump this allows).
-        if (round - q).norm() >= 0.5 * step { round } else { target }
+        if router.shortest(q, target, discs).is_some() {
+            let round = push_out(advance(router.path(), step), discs);
+            if (round - q).norm() >= 0.5 * step {
+                return round;
+            }
+        }
+        // Walled in, or no way round moves it: it goes to the slot's own pushed-out point at
+        // once (the one jump this allows).
+        target
     }
 
     /// The tracked points for the slot points `p` of ticks k, k+1, k+2, and advances the
@@ -110,9 +180,10 @@ impl SlotGuard {
     /// differs from the slot (it is then at most `speed` · T from where it was); `t` is T.
     pub fn guard(&mut self, p: [Vector2<f64>; 3], discs: &[Disc], speed: f64, t: f64) -> [Vector2<f64>; 3] {
         let step = speed * t;
-        let q0 = Self::chase(self.last, p[0], discs, step);
-        let q1 = Self::chase(Some(q0), p[1], discs, step);
-        let q2 = Self::chase(Some(q1), p[2], discs, step);
+        let r = &mut self.router;
+        let q0 = Self::chase(r, self.last, p[0], discs, step);
+        let q1 = Self::chase(r, Some(q0), p[1], discs, step);
+        let q2 = Self::chase(r, Some(q1), p[2], discs, step);
         // Back on the slot: nothing to remember.
         self.last = (q0 != p[0]).then_some(q0);
         [q0, q1, q2]
@@ -158,12 +229,36 @@ mod tests {
                 assert!(qi.norm() >= 0.9 - 1e-9, "inside at k = {k}: {qi}");
             }
             if let Some(l) = last {
-                assert!((q[0] - l).norm() <= 2.5 * t + 1e-9, "jump at k = {k}: {l} -> {}", q[0]);
+                assert!((q[0] - l).norm() <= 2.5 * t + 1e-9, "jump at k = {k}: {l:?} -> {:?}, slot {:?}", q[0], p(0.0));
             }
             last = Some(q[0]);
         }
         // Past the disc the tracked point is the slot again.
-        assert!((last.unwrap_or_default() - Vector2::new(2.0 - t, 1e-6)).norm() < 1e-9);
+        assert!((last.unwrap_or_default() - Vector2::new(2.0 - t, 1e-6)).norm() < 1e-9, "{last:?}");
+    }
+
+    #[test]
+    fn a_slot_crossing_between_overlapping_discs_goes_round_the_pair_without_jumping() {
+        // Sweep seed 39972, field 139: obstacles 0.93 m apart (discs of 0.9 overlap), the slot
+        // crossing the pair from below to above through the middle. The tracked point went
+        // into the corner where the discs meet, stood there 2 s and jumped 3 m.
+        let mut g = SlotGuard::new();
+        let d = [disc(-0.465, 0.0, 0.9), disc(0.465, 0.0, 0.9)];
+        let t = 0.01;
+        let mut last: Option<Vector2<f64>> = None;
+        for k in 0..400 {
+            let y = -2.0 + k as f64 * t;
+            let p = |j: f64| Vector2::new(1e-6, y + j * t);
+            let q = g.guard([p(0.0), p(1.0), p(2.0)], &d, 2.5, t);
+            for qi in q {
+                assert!(d.iter().all(|di| (qi - di.centre).norm() >= di.radius - 1e-9), "inside at k = {k}: {qi:?}");
+            }
+            if let Some(l) = last {
+                assert!((q[0] - l).norm() <= 2.5 * t + 1e-9, "jump at k = {k}: {l:?} -> {:?}", q[0]);
+            }
+            last = Some(q[0]);
+        }
+        assert!((last.unwrap_or_default() - Vector2::new(1e-6, 2.0 - t)).norm() < 1e-9, "{last:?}");
     }
 
     #[test]
