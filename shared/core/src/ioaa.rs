@@ -373,7 +373,14 @@ impl Ramp {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Track {
     Unseen,
-    Active { y: f64, part: Part, world: Vector2<f64> },
+    /// `leave`: the tick at which the leader's planned path, past its closest approach, is
+    /// the clearance (d_r + d_s + margin) beyond the obstacle along the path.
+    Active {
+        y: f64,
+        part: Part,
+        world: Vector2<f64>,
+        leave: u64,
+    },
     Passed,
 }
 
@@ -466,6 +473,7 @@ impl Ioaa {
     ) -> &[IoaaEvent] {
         self.events.clear();
         let d = self.cfg.d_r + self.cfg.d_s;
+        let clearance = d + self.cfg.margin;
         let rear = self.slots.iter().map(|s| s.slot().l * s.slot().phi.cos()).fold(0.0f64, f64::min);
         let mut path: Option<Vec<Pose>> = None;
         let mut sc = std::mem::take(&mut self.scratch);
@@ -484,9 +492,12 @@ impl Ioaa {
                 Track::Unseen => {
                     let world = world_position(leader, &r.rel);
                     let p = path.get_or_insert_with(&mut *plan);
-                    let y = closest_approach_offset(p, &world).unwrap_or(r.rel.y);
+                    let (y, leave) = match closest_approach(p, &world, clearance) {
+                        Some((y, at, half)) => (y, tick + at + half),
+                        None => (r.rel.y, tick),
+                    };
                     let part = self.classify(y);
-                    self.tracks[id] = Track::Active { y, part, world };
+                    self.tracks[id] = Track::Active { y, part, world, leave };
                     pending.push((r.id, EventKind::Detected));
                 }
                 Track::Active { .. } => {
@@ -536,10 +547,18 @@ impl Ioaa {
     fn update_detour(&mut self, tick: u64, ys: &mut Vec<f64>) {
         let len = (self.cfg.detour_time / self.cfg.period).round().max(1.0) as u64;
         if self.cfg.clear_all {
+            // Only the obstacles the leader has still to pass bound its detour (the followers'
+            // slots give way to an obstacle until the last of them is past it): the shift for
+            // obstacles passed seconds before made detours metres wide (one at +0.7 m and the
+            // next at −0.7 m along the path asked for 1.6 m), every turn of the leader's heading
+            // swinging its slots by l·Δθ. That took the 200-field RMS mean of seeds 39972, 7
+            // and 555 from 0.081, 0.091, 0.075 m to 0.062, 0.071, 0.066 m. (Also making the
+            // ramp end before the leader reaches the first obstacle ahead, however short
+            // that made it, raised them to 0.10-0.13 m: a faster detour swings the slots more.)
             let r = self.cfg.d_r + self.cfg.d_s + self.cfg.margin;
             ys.clear();
             ys.extend(self.tracks.iter().filter_map(|t| match t {
-                Track::Active { y, .. } => Some(*y),
+                Track::Active { y, leave, .. } if *leave >= tick => Some(*y),
                 _ => None,
             }));
             let to = shortest_shift(ys, r, self.detour.to);
@@ -714,18 +733,27 @@ fn remark2(targets: &mut [Slot], nominal: &[Slot], min_gap: f64) -> bool {
 }
 
 /// The signed lateral offset of `o` at the first closest approach along `path`.
-fn closest_approach_offset(path: &[Pose], o: &Vector2<f64>) -> Option<f64> {
-    let mut best = path.first()?;
-    let mut best_d = (o - best.xy()).norm();
-    for p in &path[1..] {
+/// The lateral offset of `o` from `path` (one pose a tick) at its closest approach, the index
+/// of that pose, and how many ticks the path takes to cover `reach` (m) there (at least 1).
+fn closest_approach(path: &[Pose], o: &Vector2<f64>, reach: f64) -> Option<(f64, u64, u64)> {
+    let mut best = 0;
+    let mut best_d = (o - path.first()?.xy()).norm();
+    for (i, p) in path.iter().enumerate().skip(1) {
         let d = (o - p.xy()).norm();
         if d > best_d {
             break;
         }
-        best = p;
+        best = i;
         best_d = d;
     }
-    Some(relative_state(best, o).y)
+    let step = match (path.get(best.saturating_sub(1)), path.get(best + 1)) {
+        (Some(a), Some(b)) if best > 0 => (b.xy() - a.xy()).norm() / 2.0,
+        (_, Some(b)) => (b.xy() - path[best].xy()).norm(),
+        (Some(a), None) => (path[best].xy() - a.xy()).norm(),
+        _ => 0.0,
+    };
+    let half = if step > 1e-9 { (reach / step).ceil().min(1e6) as u64 } else { 1 };
+    Some((relative_state(&path[best], o).y, best as u64, half.max(1)))
 }
 
 #[cfg(test)]
@@ -931,6 +959,34 @@ mod tests {
         assert!((gap - 0.7).abs() < 1e-9, "gap {gap}");
         assert!((t[1].l * t[1].phi.sin() - lat).abs() < 1e-12);
         assert!(t[1].l > 1.7);
+    }
+
+    #[test]
+    fn a_detour_no_longer_clears_obstacles_the_leader_has_passed() {
+        // `filter` mode, straight north: 0.7 m left of the path at y = 8, then 0.7 m right at
+        // y = 11, both in view at once. Clearing both at once needs 1.6 m; once the leader is
+        // past the first, 0.2 m left clears the second.
+        let c = IoaaConfig { clear_all: true, detour_speed: 0.4, ..cfg() };
+        let obstacles = [Vector2::new(1.3, 8.0), Vector2::new(2.7, 11.0)];
+        let mut ioaa = Ioaa::new(c, nominal());
+        let mut leader = Pose::new(2.0, 2.0, FRAC_PI_2);
+        let mut scan = Vec::new();
+        let (mut widest, mut at_second) = (0.0f64, f64::NAN);
+        for k in 0..1500u64 {
+            crate::sensor::scan(&leader, &obstacles, 4.0, &mut scan);
+            let l = leader;
+            ioaa.step(k, &l, &scan, &mut || straight_plan(l));
+            let shift = ioaa.detour_offset(k);
+            widest = widest.max(shift.abs());
+            if (leader.y - 11.0).abs() < 0.005 {
+                at_second = shift;
+            }
+            leader = step(&leader, &Command::new(0.98, 0.0), 0.01);
+        }
+        assert!(widest < 1.0, "a detour {widest} m wide");
+        // Passing the second, the path is shifted left (away from it), by at most the 0.2 m
+        // its clearance needs (the 0.4 m/s ramp from the first one's shift is still on its way).
+        assert!(at_second > 0.0 && at_second <= 0.2 + 1e-9, "{at_second}");
     }
 
     #[test]
