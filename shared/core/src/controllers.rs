@@ -564,7 +564,7 @@ fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
 /// loop weaves round the slot, and that kept the demand from being met, so without the bound on
 /// its length it never let go (re-armed at every tick a loaded machine missed, it kept f1 of
 /// paper-part3 1-2 m off its slot for a whole run: issue 14). A tick missed while the plant
-/// held the last command arms it for the first gap's ramp only ([`Self::arm_brief`],
+/// held the last command arms it for [`SoftStart::BRIEF`] ticks only ([`Self::arm_brief`],
 /// [`FollowerController::catch_up`]). The safety layer comes after it and may still brake
 /// harder.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -598,9 +598,8 @@ impl SoftStart {
         *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, armed: true };
     }
 
-    /// Armed for the ramp its first gap needs only, then widening: a held tick's jump (the
-    /// controller two ticks on from the command the plant held) spread within the limits.
-    /// The limits hold for [`Self::BRIEF`] ticks, then widen: a held tick's own jump is a
+    /// Armed briefly: a held tick's jump (the controller two ticks on from the command the
+    /// plant held) spread within the limits. The limits hold for [`Self::BRIEF`] ticks, then widen: a held tick's own jump is a
     /// tick's change or two. Sized from the gap between the law's demand and the applied
     /// command instead, one that had grown for another reason (the demand jumping) held a
     /// follower to a_max for up to 3 s, and re-armed at every tick a loaded machine missed (one

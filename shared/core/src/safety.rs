@@ -32,6 +32,10 @@
 //! sets); if the look-ahead conditions cannot all be met they are dropped, and if even the
 //! centre conditions cannot be met (the robot is already inside d_s and cannot back out within
 //! its limits) the robot brakes: v = 0, turning in place, which leaves its position unchanged.
+//! A robot the centre conditions hold still while its nominal command drives (it is at d_s,
+//! facing into the boundary) turns in place toward the boundary's tangent on the side it faces,
+//! a little outward so the conditions let it move, instead of keeping the nominal turn: that
+//! points it at a goal behind the obstacle and keeps it there for good.
 //! A nominal command that meets every condition is returned unchanged, bit for bit.
 
 use crate::model::{Command, Pose};
@@ -96,8 +100,9 @@ pub struct SafetyFilter {
     soft: Vec<Half>,
     /// The body-frame unit normal (pointing away) of each centre condition in `hard`.
     normals: Vec<Vector2<f64>>,
-    /// The side (+1 left, −1 right, in the body frame) to which the last
-    /// [`SafetyFilter::escape_turn`] that had a clear one sent the robot: kept when the way ahead is blocked head-on, so a robot does not rock between sides.
+    /// The side (+1 left, −1 right, in the body frame) to which the last boundary turn that
+    /// had a clear one sent the robot: kept when the way ahead is blocked head-on, so a robot
+    /// does not rock between sides.
     escape_side: f64,
 }
 
