@@ -537,18 +537,10 @@ fn next_leader_input(u: &Command, u_next: &Command, last_plan: Option<&Command>,
 /// The point `d` (m) along the polyline `path` from its start, or its first vertex after the
 /// start if that is farther (the aim does not cut the corner of a disc), or its end.
 fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
-    let mut left = d;
-    for (i, w) in path.windows(2).enumerate() {
-        let seg = (w[1] - w[0]).norm();
-        if i == 0 && seg >= d {
-            return w[1];
-        }
-        if seg >= left {
-            return w[0] + (w[1] - w[0]) * (left / seg.max(1e-12));
-        }
-        left -= seg;
+    match path {
+        [a, b, ..] if (b - a).norm() >= d => *b,
+        _ => crate::route::advance(path, d),
     }
-    path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
 /// After a resume (the leader back, a restarted process, a robot the plant braked) the command
@@ -598,13 +590,13 @@ impl SoftStart {
         *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, armed: true };
     }
 
-    /// Armed briefly: a held tick's jump (the controller two ticks on from the command the
-    /// plant held) spread within the limits. The limits hold for [`Self::BRIEF`] ticks, then widen: a held tick's own jump is a
-    /// tick's change or two. Sized from the gap between the law's demand and the applied
-    /// command instead, one that had grown for another reason (the demand jumping) held a
-    /// follower to a_max for up to 3 s, and re-armed at every tick a loaded machine missed (one
-    /// in 7) it never let go: f1 of paper-part3 ran on at 3 m/s while its law asked for
-    /// −3 m/s, 2.5 m past its slot. Already armed, it goes on as it was.
+    /// Armed briefly, to spread a held tick's jump (the controller two ticks on from the
+    /// command the plant held) within the limits: they hold for [`Self::BRIEF`] ticks, then
+    /// widen, since that jump is a tick's change or two. Sized from the gap between the law's
+    /// demand and the applied command instead, one that had grown for another reason (the
+    /// demand jumping) held a follower to a_max for up to 3 s, and re-armed at every tick a
+    /// loaded machine missed (one in 7) it never let go: f1 of paper-part3 ran on at 3 m/s
+    /// while its law asked for −3 m/s, 2.5 m past its slot. Already armed, it goes on as it was.
     pub fn arm_brief(&mut self) {
         if !self.armed {
             *self = Self { free: 0, left: Some(Self::BRIEF), grace: 0, widened: 1.0, armed: true };
@@ -740,9 +732,7 @@ impl FollowerController {
         self.leader.restart(*leader_z);
         self.last_leader_u = None;
         self.plan_age = missed + 1;
-        if !self.soft.armed() {
-            self.soft.arm_brief();
-        }
+        self.soft.arm_brief();
     }
 
     /// The commands the plant actually applied since the last tick to this follower and to the

@@ -736,9 +736,9 @@ fn remark2(targets: &mut [Slot], nominal: &[Slot], min_gap: f64) -> bool {
     moved
 }
 
-/// The signed lateral offset of `o` at the first closest approach along `path`.
-/// The lateral offset of `o` from `path` (one pose a tick) at its closest approach, the index
-/// of that pose, and how many ticks the path takes to cover `reach` (m) there (at least 1).
+/// The signed lateral offset of `o` at the first closest approach along `path` (one pose a
+/// tick), the index of that pose, and how many ticks the path takes to cover `reach` (m) there
+/// (at least 1).
 fn closest_approach(path: &[Pose], o: &Vector2<f64>, reach: f64) -> Option<(f64, u64, u64)> {
     let mut best = 0;
     let mut best_d = (o - path.first()?.xy()).norm();

@@ -47,6 +47,19 @@ pub fn clear(a: Vector2<f64>, b: Vector2<f64>, discs: &[Disc]) -> bool {
     discs.iter().all(|d| if inside(a, d) { leaves(a, b, d) } else { !segment_hits(a, b, d) })
 }
 
+/// The point `d` (m) along the polyline `path` from its start (its end if it is shorter).
+pub fn advance(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
+    let mut left = d;
+    for w in path.windows(2) {
+        let seg = (w[1] - w[0]).norm();
+        if seg >= left {
+            return w[0] + (w[1] - w[0]) * (left / seg.max(1e-12));
+        }
+        left -= seg;
+    }
+    path.last().copied().unwrap_or_else(Vector2::zeros)
+}
+
 /// The shortest-way search with its buffers, kept from call to call so the 100 Hz loop does
 /// not allocate once they have grown to the size the discs need.
 #[derive(Debug, Clone, Default)]

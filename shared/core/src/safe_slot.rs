@@ -17,12 +17,12 @@
 //! followed at that speed too (at the slot's distance from the centre), never by a jump. With the three slot points of
 //! tick k, k+1 and k+2 projected in order (each from the directions the previous one left),
 //! the reference through them (SPEC §1's [`crate::reference::through_points`]) is feasible.
-//! Overlapping discs are handled by repeating the projections (alternating projections onto
-//! the circles, at most 12 passes); a tracked point the projections hold in place (heading
-//! through a disc, or caught where two overlapping discs meet) goes along the shortest way
-//! round them ([`crate::route`]).
+//! For overlapping discs [`push_out`] takes the nearest of the radial projections and circle
+//! crossings that is outside every disc; a tracked point whose straight line to the pushed-out
+//! slot is blocked (heading through a disc, or caught where two overlapping discs meet) goes
+//! along the shortest way round them ([`crate::route`]).
 
-use crate::route::Router;
+use crate::route::{Router, advance};
 use nalgebra::Vector2;
 
 /// A disc the tracked slot must stay out of.
@@ -39,19 +39,6 @@ pub struct Disc {
 pub struct SlotGuard {
     last: Option<Vector2<f64>>,
     router: Router,
-}
-
-/// The point `d` (m) along the polyline `path` from its start (its end if it is shorter).
-fn advance(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
-    let mut left = d;
-    for w in path.windows(2) {
-        let seg = (w[1] - w[0]).norm();
-        if seg >= left {
-            return w[0] + (w[1] - w[0]) * (left / seg.max(1e-12));
-        }
-        left -= seg;
-    }
-    path.last().copied().unwrap_or_else(Vector2::zeros)
 }
 
 /// Projection passes over the discs (overlapping discs need several).
@@ -81,7 +68,7 @@ pub fn push_out(p: Vector2<f64>, discs: &[Disc]) -> Vector2<f64> {
         let n = r.norm();
         consider(d.centre + d.radius * if n > 1e-9 { r / n } else { Vector2::new(1.0, 0.0) });
         for e in &discs[i + 1..] {
-            for x in crossings(d, e) {
+            for x in crossings(d, e).into_iter().flatten() {
                 consider(x);
             }
         }
@@ -92,20 +79,18 @@ pub fn push_out(p: Vector2<f64>, discs: &[Disc]) -> Vector2<f64> {
     }
 }
 
-/// The points where the circles of `a` and `b` cross (none if they do not).
-fn crossings(a: &Disc, b: &Disc) -> impl Iterator<Item = Vector2<f64>> {
+/// The two points where the circles of `a` and `b` cross (`None` if they do not).
+fn crossings(a: &Disc, b: &Disc) -> Option<[Vector2<f64>; 2]> {
     let d = b.centre - a.centre;
     let l = d.norm();
-    let ok = l > 1e-12 && l < a.radius + b.radius && l > (a.radius - b.radius).abs();
-    let (x, h, u) = if ok {
-        let x = (l * l + a.radius * a.radius - b.radius * b.radius) / (2.0 * l);
-        (x, (a.radius * a.radius - x * x).max(0.0).sqrt(), d / l)
-    } else {
-        (0.0, 0.0, Vector2::zeros())
-    };
-    let m = a.centre + u * x;
-    let n = Vector2::new(-u.y, u.x) * h;
-    [m + n, m - n].into_iter().filter(move |_| ok)
+    if l <= 1e-12 || l >= a.radius + b.radius || l <= (a.radius - b.radius).abs() {
+        return None;
+    }
+    let x = (l * l + a.radius * a.radius - b.radius * b.radius) / (2.0 * l);
+    let h = (a.radius * a.radius - x * x).max(0.0).sqrt();
+    let u = d / l;
+    let (m, n) = (a.centre + u * x, Vector2::new(-u.y, u.x) * h);
+    Some([m + n, m - n])
 }
 
 /// Alternating radial projections onto the circles of the discs the point is in.
@@ -213,28 +198,32 @@ mod tests {
         assert!((q[0] - Vector2::new(0.9, 0.0)).norm() < 1e-12);
     }
 
-    #[test]
-    fn a_slot_crossing_the_centre_goes_round_without_jumping() {
-        // The slot moves straight through the centre at 1 m/s: the tracked point stays on or
-        // outside the circle and never moves more than speed·T (plus the slot's own motion).
+    /// A slot moving at 1 m/s from `start` along `dir` for 4 s through `discs`, tracked at
+    /// 2.5 m/s: the tracked point stays on or outside every circle, never moves more than
+    /// speed·T (plus the slot's own motion), and past the discs it is the slot again.
+    fn assert_goes_round_without_jumping(discs: &[Disc], start: Vector2<f64>, dir: Vector2<f64>) {
         let mut g = SlotGuard::new();
-        let d = [disc(0.0, 0.0, 0.9)];
         let t = 0.01;
         let mut last: Option<Vector2<f64>> = None;
+        let slot = |k: f64| start + dir * (k * t);
         for k in 0..400 {
-            let x = -2.0 + k as f64 * t;
-            let p = |j: f64| Vector2::new(x + j * t, 1e-6);
-            let q = g.guard([p(0.0), p(1.0), p(2.0)], &d, 2.5, t);
+            let p = |j: f64| slot(k as f64 + j);
+            let q = g.guard([p(0.0), p(1.0), p(2.0)], discs, 2.5, t);
             for qi in q {
-                assert!(qi.norm() >= 0.9 - 1e-9, "inside at k = {k}: {qi}");
+                assert!(discs.iter().all(|d| (qi - d.centre).norm() >= d.radius - 1e-9), "inside at k = {k}: {qi:?}");
             }
             if let Some(l) = last {
                 assert!((q[0] - l).norm() <= 2.5 * t + 1e-9, "jump at k = {k}: {l:?} -> {:?}, slot {:?}", q[0], p(0.0));
             }
             last = Some(q[0]);
         }
-        // Past the disc the tracked point is the slot again.
-        assert!((last.unwrap_or_default() - Vector2::new(2.0 - t, 1e-6)).norm() < 1e-9, "{last:?}");
+        assert!((last.unwrap_or_default() - slot(399.0)).norm() < 1e-9, "{last:?}");
+    }
+
+    #[test]
+    fn a_slot_crossing_the_centre_goes_round_without_jumping() {
+        // The slot moves straight through the centre.
+        assert_goes_round_without_jumping(&[disc(0.0, 0.0, 0.9)], Vector2::new(-2.0, 1e-6), Vector2::new(1.0, 0.0));
     }
 
     #[test]
@@ -242,23 +231,8 @@ mod tests {
         // Sweep seed 39972, field 139: obstacles 0.93 m apart (discs of 0.9 overlap), the slot
         // crossing the pair from below to above through the middle. The tracked point went
         // into the corner where the discs meet, stood there 2 s and jumped 3 m.
-        let mut g = SlotGuard::new();
         let d = [disc(-0.465, 0.0, 0.9), disc(0.465, 0.0, 0.9)];
-        let t = 0.01;
-        let mut last: Option<Vector2<f64>> = None;
-        for k in 0..400 {
-            let y = -2.0 + k as f64 * t;
-            let p = |j: f64| Vector2::new(1e-6, y + j * t);
-            let q = g.guard([p(0.0), p(1.0), p(2.0)], &d, 2.5, t);
-            for qi in q {
-                assert!(d.iter().all(|di| (qi - di.centre).norm() >= di.radius - 1e-9), "inside at k = {k}: {qi:?}");
-            }
-            if let Some(l) = last {
-                assert!((q[0] - l).norm() <= 2.5 * t + 1e-9, "jump at k = {k}: {l:?} -> {:?}", q[0]);
-            }
-            last = Some(q[0]);
-        }
-        assert!((last.unwrap_or_default() - Vector2::new(1e-6, 2.0 - t)).norm() < 1e-9, "{last:?}");
+        assert_goes_round_without_jumping(&d, Vector2::new(1e-6, -2.0), Vector2::new(0.0, 1.0));
     }
 
     #[test]
