@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 #[test]
 fn too_many_or_no_followers_is_an_error_before_anything_starts() {
+    let _x = exclusive();
     for (list, bad) in [("1,65", "65 followers"), ("0", "0 followers"), ("2,x", "invalid")] {
         let t0 = Instant::now();
         let o = formation(&["bench", "--scaling", "--followers-list", list]);
@@ -25,6 +26,7 @@ fn too_many_or_no_followers_is_an_error_before_anything_starts() {
 
 #[test]
 fn help_is_the_benchmarks_help() {
+    let _x = exclusive();
     let o = formation(&["bench", "--help"]);
     assert!(o.status.success(), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout);

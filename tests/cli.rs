@@ -75,6 +75,7 @@ fn sim_writes_csv_and_summary_and_is_byte_identical() {
 
 #[test]
 fn bad_scenarios_exit_2_naming_file_field_and_value() {
+    let _x = exclusive();
     let dir = Scratch::new("bad");
     let cases: &[(&str, &str, &str)] = &[
         ("unknown.toml", "[safety]\nmood = \"x\"", "mood"),

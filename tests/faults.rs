@@ -1,6 +1,6 @@
 //! Faults: a killed follower is detected and braked, the rest carry on, it rejoins.
 
-use crate::util::{Launch, Scratch, exclusive, processes_with, text};
+use crate::util::{Launch, Scratch, assert_back_in_slot, exclusive, plant_overloaded, processes_with, text};
 use std::time::Duration;
 
 fn summary(out: &std::path::Path) -> serde_json::Value {
@@ -83,7 +83,10 @@ fn kill_and_rejoin(mode: &str) {
     let (at, detected) = (f["at"].as_f64().unwrap(), f["detected_at"].as_f64().expect("detected"));
     assert!(detected >= at, "{f}");
     if mode == "realtime" {
-        assert!(detected - at <= 0.05 + 1e-9, "realtime detection within 50 ms: {f}");
+        // 3 missed ticks; a plant catching up after waking late excuses the misses of the ticks
+        // it gave no time to answer, and then finds a silent robot after 10 ticks.
+        let bound = if plant_overloaded(s) { 0.11 } else { 0.05 };
+        assert!(detected - at <= bound + 1e-9, "realtime detection within {bound} s: {f}");
     }
     let restarted = f["restarted_at"].as_f64().expect("restarted");
     assert!(f["back_in_formation_at"].as_f64().is_some_and(|b| b >= restarted), "{f}");
@@ -93,12 +96,11 @@ fn kill_and_rejoin(mode: &str) {
     // No survivor is lost because of the kill. On a machine so loaded that the plant itself
     // wakes late (other builds on both cores), survivors miss deadlines of their own, so the
     // strict check needs a machine that keeps 100 Hz.
-    let p99 = s["timing"]["wakeup_latency_us"]["p99"].as_f64().unwrap_or(0.0);
-    if mode == "lockstep" || p99 < 2000.0 {
+    if !plant_overloaded(s) {
         assert_eq!(s["timing"]["lost_ticks"]["f2"], 0, "{s}");
         assert_eq!(s["timing"]["lost_ticks"]["leader"], 0, "{s}");
     } else {
-        eprintln!("machine too loaded for the survivor check (plant wake-up p99 {p99:.0} µs)");
+        eprintln!("machine too loaded for the survivor check: {}", s["timing"]["wakeup_latency_us"]);
     }
     // While lost, f1 is braked (never accelerated) to a stop.
     let f1: Vec<&(f64, String, [f64; 5])> =
@@ -111,8 +113,7 @@ fn kill_and_rejoin(mode: &str) {
     }
     // Back in its slot at the end.
     for name in ["f1", "f2"] {
-        let d = s["robots"][name]["final_deviation"].as_f64().unwrap();
-        assert!(d < 0.05, "{name} final deviation {d}: {s}");
+        assert_back_in_slot(s, name);
     }
     assert_clean(&run.launch);
 }
@@ -244,7 +245,7 @@ fn a_restarted_leader_resumes_from_the_flight_log_and_the_formation_comes_back()
         assert!(step < 0.06, "the leader jumped {step} m at t = {}", w[1].0);
     }
     for name in ["leader", "f1", "f2"] {
-        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
+        assert_back_in_slot(s, name);
     }
     // No jump in the commands when the followers (and the new leader) start again from the
     // stop: the soft start ramps within [limits] a_max = 2 m/s² (before, 38-60 m/s² in one
@@ -291,7 +292,7 @@ fn stopped_and_continued_follower_comes_back() {
     let f = s["faults"].as_array().unwrap().iter().find(|f| f["kind"] == "stop").cloned().expect("stop fault");
     assert!(f["detected_at"].as_f64().is_some(), "{s}");
     assert!(f["back_in_formation_at"].as_f64().is_some(), "{s}");
-    assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
+    assert_back_in_slot(s, "f2");
     assert_clean(&run.launch);
 }
 
@@ -383,7 +384,7 @@ fn a_lying_controllers_nan_commands_are_rejected_and_counted() {
     assert_eq!(s["timing"]["rejected_commands"]["leader"], 0, "{s}");
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     assert!(!csv.contains("NaN") && !csv.contains("inf"), "a rejected command never reaches the plant");
-    assert!(s["robots"]["f2"]["final_deviation"].as_f64().unwrap() < 0.05, "{s}");
+    assert_back_in_slot(s, "f2");
     assert_clean(&run.launch);
 }
 
@@ -466,7 +467,7 @@ fn a_stopped_sensor_is_bridged_for_half_a_second_then_the_robots_are_braked() {
         // loaded machine adds; well below the 1.3 s that both outages would cost unbridged.
         let lost = s["timing"]["lost_ticks"][name].as_u64().unwrap();
         assert!((40..=90).contains(&lost), "{name}: lost for {lost} ticks: {s}");
-        assert!(s["robots"][name]["final_deviation"].as_f64().unwrap() < 0.05, "{name}: {s}");
+        assert_back_in_slot(s, name);
     }
     assert_clean(&run.launch);
 }

@@ -1,6 +1,6 @@
 //! `formation run`: the real processes over iceoryx2.
 
-use crate::util::{Launch, Scratch, exclusive, formation, processes_with, text};
+use crate::util::{Launch, Scratch, assert_back_in_slot, exclusive, formation, processes_with, text};
 use nix::sys::signal::Signal;
 use std::time::Duration;
 
@@ -92,8 +92,7 @@ fn realtime_run_has_every_robot_at_every_tick_and_converges() {
     assert_eq!(summary["timing"]["ticks"], 801);
     assert!(summary["timing"]["period_jitter_us"]["p50"].is_number(), "{summary}");
     for f in ["f1", "f2"] {
-        let d = summary["robots"][f]["final_deviation"].as_f64().unwrap();
-        assert!(d < 0.05, "{f} final deviation {d}: {summary}");
+        assert_back_in_slot(&summary, f);
     }
     assert_clean(&l);
 }

@@ -199,9 +199,36 @@ impl Drop for Launch {
     }
 }
 
-/// Multi-process runs take both cores (lockstep runs as fast as it can): tests that run the
-/// system hold this so a realtime run is never starved by another test's lockstep run.
+/// Multi-process runs take both cores (lockstep runs as fast as it can): every test that starts
+/// a `formation` process holds this, so a realtime run is never starved by another test's
+/// lockstep run, nor by a burst of short-lived processes (CI's bridge bench once kept 91 of 200
+/// loop samples beside the bad-scenario checks).
 pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Whether the plant itself could not keep 100 Hz in this run (its wake-up p99 over 2 ms): then
+/// every robot is braked for a tick or two whenever the plant wakes late, and tests that count
+/// lost ticks or look at a single tick must allow for it. Lockstep runs never are.
+pub fn plant_overloaded(s: &serde_json::Value) -> bool {
+    s["timing"]["mode"] == "realtime" && s["timing"]["wakeup_latency_us"]["p99"].as_f64().is_some_and(|p| p >= 2000.0)
+}
+
+/// `name` is back in its slot at the end of the run described by summary `s`: within 5 cm at the
+/// last tick. On an overloaded machine (see `plant_overloaded`) the last tick may fall in a brake
+/// (CI once braked every robot two ticks before the end, leaving f1 5.6 cm off after 13 s back in
+/// its slot), so there the RMS deviation over the last 5 s must be within 5 cm instead.
+pub fn assert_back_in_slot(s: &serde_json::Value, name: &str) {
+    let r = &s["robots"][name];
+    let last = r["final_deviation"].as_f64().expect("final_deviation");
+    if last < 0.05 {
+        return;
+    }
+    let rms = r["rms_deviation_last_5s"].as_f64().expect("rms_deviation_last_5s");
+    assert!(
+        plant_overloaded(s) && rms < 0.05,
+        "{name} is {last} m from its slot at the end (RMS over the last 5 s {rms} m): {s}"
+    );
+    eprintln!("{name}: {last:.3} m off at the last tick of an overloaded run, RMS over the last 5 s {rms:.3} m");
 }

@@ -234,8 +234,9 @@ impl Loop {
     }
 
     /// Records tick k with the commands that arrived for it (holding the last one of any robot
-    /// that missed), integrates to k+1.
-    fn finish(&mut self, out: &Outlet<Record>, period_error_ns: Option<i64>) -> anyhow::Result<()> {
+    /// that missed), integrates to k+1. `excused`: the plant itself published tick k late, so
+    /// misses do not count toward a robot being lost (`formation_core::plant::excused`).
+    fn finish(&mut self, out: &Outlet<Record>, period_error_ns: Option<i64>, excused: bool) -> anyhow::Result<()> {
         let k = self.k;
         let t = self.period_ns as f64 * 1e-9;
         for r in 0..self.robots {
@@ -262,7 +263,7 @@ impl Loop {
                 }
                 Arrival::Missing => status |= Record::MISSED,
             }
-            if let Some(why) = self.punctuality[r].count(arrival) {
+            if let Some(why) = self.punctuality[r].count(arrival, excused) {
                 if self.mode == TimingMode::Realtime {
                     self.lose(r, why);
                 }
@@ -406,7 +407,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     // have none).
                     let recorder = record.subscribers() > 0;
                     while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
-                        lp.finish(&record, None)?;
+                        lp.finish(&record, None, false)?;
                         if !lp.done {
                             published_ns = transport::now_ns();
                             lp.publish(&measurement, &truth)?;
@@ -418,7 +419,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         timer.ack();
                         let due = lp.started_ns + (lp.k as i64 + 1) * lp.period_ns;
                         let late = transport::now_ns() - due;
-                        lp.finish(&record, Some(late))?;
+                        let excused = formation_core::plant::excused(due - published_ns, lp.period_ns);
+                        lp.finish(&record, Some(late), excused)?;
                         if !lp.done {
                             published_ns = transport::now_ns();
                             lp.publish(&measurement, &truth)?;

@@ -61,33 +61,51 @@ pub const SILENT_TICKS: u32 = 3;
 /// stopped, not driven on stale commands. An odd late tick (a slow link) costs nothing.
 pub const BEHIND_TICKS: u32 = 10;
 
+/// Realtime: whether a deadline miss at a tick is the plant's own doing: it published the tick's
+/// measurement less than half a period before the deadline (it woke late, tens of milliseconds
+/// on a loaded machine, and is catching up tick after tick), so no robot had the time to answer.
+/// Such a miss still holds the robot's command and is recorded as missed, but does not count
+/// toward the robot being lost: before, one late wake-up of the plant braked every robot at once.
+pub fn excused(answer_window_ns: i64, period_ns: i64) -> bool {
+    answer_window_ns < period_ns / 2
+}
+
 /// A robot's punctuality as the realtime plant counts it, tick by tick.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Punctuality {
     /// Ticks in a row with nothing new.
     silent: u32,
+    /// Of those, the ticks not [`excused`]: the robot's own misses.
+    missed: u32,
     /// Ticks in a row without an on-time command.
     behind: u32,
 }
 
 impl Punctuality {
     /// Counts one tick's [`Arrival`]; returns why the robot is lost, once it is (a rejected
-    /// command leaves the counts alone: the last good command is held).
-    pub fn count(&mut self, a: Arrival) -> Option<&'static str> {
+    /// command leaves the counts alone: the last good command is held). An `excused` tick (see
+    /// [`excused`]) counts no miss against the robot, but a robot silent for [`BEHIND_TICKS`]
+    /// is lost all the same: a plant late by that much cannot tell a dead robot from one it
+    /// gave no time, and a dead one must not be driven on its last command.
+    pub fn count(&mut self, a: Arrival, excused: bool) -> Option<&'static str> {
         match a {
             Arrival::OnTime => *self = Self::default(),
             Arrival::Late => {
                 self.silent = 0;
-                self.behind += 1;
+                self.missed = 0;
+                self.behind += u32::from(!excused);
             }
             Arrival::Rejected => {}
             Arrival::Missing => {
                 self.silent += 1;
-                self.behind += 1;
+                self.missed += u32::from(!excused);
+                self.behind += u32::from(!excused);
             }
         }
-        if self.silent >= SILENT_TICKS {
+        if self.missed >= SILENT_TICKS {
             Some("missed 3 deadlines")
+        } else if self.silent >= BEHIND_TICKS {
+            Some("silent for 10 ticks")
         } else if self.behind >= BEHIND_TICKS {
             Some("no command on time for 10 ticks")
         } else {
@@ -193,24 +211,52 @@ mod tests {
     #[test]
     fn a_silent_robot_is_lost_after_3_ticks_a_chronically_late_one_after_10() {
         let mut p = Punctuality::default();
-        assert_eq!(p.count(Arrival::Missing), None);
-        assert_eq!(p.count(Arrival::Missing), None);
-        assert_eq!(p.count(Arrival::Missing), Some("missed 3 deadlines"));
+        assert_eq!(p.count(Arrival::Missing, false), None);
+        assert_eq!(p.count(Arrival::Missing, false), None);
+        assert_eq!(p.count(Arrival::Missing, false), Some("missed 3 deadlines"));
         // Late commands keep a robot talking, for a while.
         let mut p = Punctuality::default();
         for _ in 0..2 {
-            assert_eq!(p.count(Arrival::Missing), None);
-            assert_eq!(p.count(Arrival::Late), None);
+            assert_eq!(p.count(Arrival::Missing, false), None);
+            assert_eq!(p.count(Arrival::Late, false), None);
         }
-        assert_eq!(p.count(Arrival::OnTime), None);
+        assert_eq!(p.count(Arrival::OnTime, false), None);
         for _ in 0..BEHIND_TICKS - 1 {
-            assert_eq!(p.count(Arrival::Late), None);
+            assert_eq!(p.count(Arrival::Late, false), None);
         }
-        assert_eq!(p.count(Arrival::Late), Some("no command on time for 10 ticks"));
+        assert_eq!(p.count(Arrival::Late, false), Some("no command on time for 10 ticks"));
         // Rejections hold the last good command and count nothing.
         let mut p = Punctuality::default();
         for _ in 0..50 {
-            assert_eq!(p.count(Arrival::Rejected), None);
+            assert_eq!(p.count(Arrival::Rejected, false), None);
         }
+    }
+
+    #[test]
+    fn misses_while_the_plant_catches_up_count_nothing_against_a_robot() {
+        let period = 10_000_000;
+        // On time: the measurement went out a period before the deadline; a plant that woke
+        // 30 ms late catches up with ticks whose measurement went out microseconds before it.
+        assert!(!excused(period - 200_000, period));
+        assert!(excused(40_000, period));
+        assert!(excused(-20_000_000, period));
+        // A plant that woke late, again and again, loses no one who answers ...
+        let mut p = Punctuality::default();
+        for _ in 0..20 {
+            assert_eq!(p.count(Arrival::Missing, true), None);
+            assert_eq!(p.count(Arrival::Late, true), None);
+        }
+        // ... but one silent for 10 ticks is lost however late the plant was.
+        let mut p = Punctuality::default();
+        for _ in 0..BEHIND_TICKS - 1 {
+            assert_eq!(p.count(Arrival::Missing, true), None);
+        }
+        assert_eq!(p.count(Arrival::Missing, true), Some("silent for 10 ticks"));
+        // ... and an excused tick does not clear what the robot missed on its own.
+        let mut p = Punctuality::default();
+        assert_eq!(p.count(Arrival::Missing, false), None);
+        assert_eq!(p.count(Arrival::Missing, false), None);
+        assert_eq!(p.count(Arrival::Missing, true), None);
+        assert_eq!(p.count(Arrival::Missing, false), Some("missed 3 deadlines"));
     }
 }
