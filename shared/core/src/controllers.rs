@@ -310,7 +310,15 @@ impl LeaderController {
         });
         self.out.events.clear();
         self.out.events.extend_from_slice(events);
-        let offsets: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
+        let inside_turns = self.ioaa.config().clear_all;
+        let offsets: [f64; 4] = std::array::from_fn(|j| {
+            let d = self.ioaa.detour_offset(k + j as u64);
+            if inside_turns {
+                crate::ioaa::offset_within_turn(d, &plan.at(times.at(kappa + j as f64 * sigma)))
+            } else {
+                d
+            }
+        });
         let (reference, next_input) = if offsets.iter().all(|d| *d == 0.0) {
             (Reference { pose: base[0], input: input(0) }, input(1))
         } else {

@@ -672,6 +672,27 @@ impl Ioaa {
     }
 }
 
+/// `filter` mode: on the inside of a turn the detour's offset is at most this fraction of the
+/// plan's radius of curvature ([`offset_within_turn`]).
+pub const INSIDE_TURN: f64 = 0.8;
+
+/// `filter` mode: the detour offset `d` (m, left positive) the leader's reference takes where
+/// its plan turns with input `u` (v, ω). The curve at offset d from a path of curvature
+/// κ = ω/v moves at v (1 − κd): on the inside of a turn (κd > 0) an offset beyond the radius of
+/// curvature makes it stop and run backward through a cusp. A 1.25 m detour to the left of
+/// paper-part1's path where it turns left at 1.02 rad/m did that: the leader's reference stood
+/// still and reversed, the leader turned round on the spot and its slots 1.5-1.7 m behind it
+/// swung 3 m in 0.7 s (sweep seed 91, field 56). So there κd is held to [`INSIDE_TURN`]: the
+/// reference keeps at least half the plan's speed, and comes back out to d as the turn eases
+/// (the safety layer, not the detour, keeps the leader off the obstacle in between).
+pub fn offset_within_turn(d: f64, u: &crate::model::Command) -> f64 {
+    if u.x.abs() < 1e-9 {
+        return d;
+    }
+    let kappa = u.y / u.x;
+    if kappa * d <= INSIDE_TURN { d } else { INSIDE_TURN / kappa }
+}
+
 /// The leader's sideways shift (m, left positive) of the shortest detour that keeps every
 /// obstacle of lateral offset `ys` (on the undetoured path) at least `r` from the shifted path:
 /// the δ of smallest |δ| outside every interval (y − r, y + r) (0 if no interval holds 0). The
@@ -991,6 +1012,37 @@ mod tests {
         // Passing the second, the path is shifted left (away from it), by at most the 0.2 m
         // its clearance needs (the 0.4 m/s ramp from the first one's shift is still on its way).
         assert!(at_second > 0.0 && at_second <= 0.2 + 1e-9, "{at_second}");
+    }
+
+    #[test]
+    fn a_detour_inside_a_turn_tighter_than_it_never_runs_backward() {
+        // paper-part1's sharpest left turn, v = 0.98 m/s, ω = 1 rad/s, and the 1.25 m detour to
+        // the left of sweep seed 91's field 56.
+        let (u, d, t) = (Command::new(0.98, 1.0), 1.25, 0.01);
+        let points = |bounded: bool| {
+            let mut b = Pose::new(0.0, 0.0, 0.0);
+            let mut out = Vec::new();
+            for _ in 0..100 {
+                let off = if bounded { offset_within_turn(d, &u) } else { d };
+                let (s, c) = b.z.sin_cos();
+                out.push((b.xy() + off * Vector2::new(-s, c), Vector2::new(c, s)));
+                b = step(&b, &u, t);
+            }
+            out
+        };
+        let forward = |p: &[(Vector2<f64>, Vector2<f64>)]| {
+            p.windows(2).map(|w| (w[1].0 - w[0].0).dot(&w[1].1) / t).fold(f64::INFINITY, f64::min)
+        };
+        // As planned, the reference runs backward at v (κd − 1) = 0.27 m/s ...
+        assert!(forward(&points(false)) < -0.2);
+        // ... bounded, it keeps (1 − INSIDE_TURN) of the plan's speed.
+        let v = forward(&points(true));
+        assert!((v - (1.0 - INSIDE_TURN) * 0.98).abs() < 1e-3, "{v}");
+        // Outside a turn, on a straight line, and standing still: the offset as planned.
+        assert_eq!(offset_within_turn(-d, &u), -d);
+        assert_eq!(offset_within_turn(d, &Command::new(0.98, 0.0)), d);
+        assert_eq!(offset_within_turn(d, &Command::new(0.0, 1.0)), d);
+        assert_eq!(offset_within_turn(0.3, &u), 0.3);
     }
 
     #[test]
