@@ -253,9 +253,14 @@ fn a_formation_over_two_hosts_survives_losing_the_remote_bridge() {
         host_b["faults"].as_array().unwrap().iter().map(|f| format!("{} {}", f["kind"], f["process"])).collect();
     assert!(kinds.iter().any(|k| k.contains("kill") && k.contains("bridge-b")), "{kinds:?}");
     assert!(kinds.iter().any(|k| k.contains("restart") && k.contains("bridge-b")), "{kinds:?}");
-    // The bridges checked everything and dropped nothing of this clean run.
+    // The bridges checked everything and dropped nothing of this clean run. They carried f2's
+    // commands before and after the outage: over 1000 of the 1600 ticks, or, on a machine too
+    // loaded to hold the deadlines (above), over a quarter of them (a CI run with the plant's
+    // wake-up p99 at 40 ms had f2 answer 814: the remote robot behind two debug-built bridges
+    // computes fewer ticks, it does not drop them).
     let stats = json(&out_a.join("bridge-a.json"));
-    assert!(stats["forwarded_in"]["formation/command/f2"].as_u64().unwrap() > 1000, "{stats}");
+    let least = if held { 1000 } else { ticks / 4 };
+    assert!(stats["forwarded_in"]["formation/command/f2"].as_u64().unwrap() > least, "{stats}\n{timing}");
     assert!(stats["dropped"].as_object().unwrap().values().all(|v| v.as_u64() == Some(0)), "{stats}");
     drop((a, b));
     assert_clean(&id);
