@@ -114,6 +114,11 @@ pub struct LeaderController {
     /// followers': a leader held back by the safety layer far from its reference drives back
     /// to it instead of circling under the LQR.
     recovery: Option<(Blend, KanayamaGains)>,
+    /// `filter` mode: the way round the obstacles in view to a reference the straight line to
+    /// which they block, and their discs (radius d_r + d_s + margin).
+    way: WayRound,
+    discs: Vec<Disc>,
+    obstacle_radius: f64,
     /// κ: how far (in ticks of the profile) the reference has come; k while σ = 1.
     progress: f64,
     /// Whether the trajectory-constraint switch has happened.
@@ -171,6 +176,9 @@ impl LeaderController {
                 .then(|| Pacing::new(PacingParams { a_max: scenario.limits.a_max, ..PacingParams::default() })),
             recovery: (scenario.safety.mode == SafetyMode::Filter)
                 .then(|| (Blend::default(), matching_gains(scenario))),
+            way: WayRound::new(LEADER_ROUTE_FROM),
+            discs: Vec::new(),
+            obstacle_radius: scenario.ioaa.d_r + scenario.ioaa.d_s + scenario.ioaa.margin,
             progress: 0.0,
             switched: false,
             lost: vec![false; scenario.followers.len()],
@@ -339,7 +347,14 @@ impl LeaderController {
         }
         let (mut u, gain_fallback) = track(&mut self.lqr, &est, &r, t);
         if let Some((blend, gains)) = &self.recovery {
-            u = blend.mix(&est, &r, u, gains).0;
+            let radius = self.obstacle_radius;
+            self.discs.clear();
+            self.discs
+                .extend(scan.iter().map(|o| Disc { centre: crate::sensor::world_position(&est, &o.rel), radius }));
+            u = match self.way.command(&est, r.pose.xy(), r.input.x, &self.discs, gains) {
+                Some(c) => c,
+                None => blend.mix(&est, &r, u, gains).0,
+            };
         }
         if let (true, Some((_, sw))) = (switching, &self.switch) {
             if let Ok(c) = sw.constraint.correct(&est, &u, &(sw.profile.at(times.at(kappa)) * sigma), &self.weights, t)
@@ -406,7 +421,7 @@ struct Recovery {
     discs: Vec<Disc>,
     obstacle_radius: f64,
     speed: f64,
-    router: crate::route::Router,
+    way: WayRound,
     /// The obstacles' discs and the other robots' (radius `robot_radius`) for the route.
     route_discs: Vec<Disc>,
     robot_radius: f64,
@@ -421,6 +436,13 @@ const STILL: f64 = 0.01;
 /// From this distance to the tracked point (m) on, a follower whose straight line to it is
 /// blocked by an obstacle's disc goes the shortest way round ([`crate::route`]).
 const ROUTE_FROM: f64 = 0.5;
+
+/// The leader's [`ROUTE_FROM`]: it goes round only when boxed in, far from its reference. From
+/// 0.5 m, as the followers, it took fields not re-formed from 9 to 0 on nine 200-field sweeps
+/// but fields with a follower beyond 3 m from 25 to 34 (the leader going round every time the
+/// safety layer pushed it half a metre off); from 1.5 m the eight-follower wedge's worst field
+/// rose from 0.87 to 1.12 m. From 3 m: 0 not re-formed, 27 beyond 3 m, the wedge's worst 0.99 m.
+const LEADER_ROUTE_FROM: f64 = 3.0;
 
 /// How far ahead along that way the follower aims (m).
 const ROUTE_LOOKAHEAD: f64 = 0.6;
@@ -459,7 +481,7 @@ impl Recovery {
             discs: Vec::new(),
             obstacle_radius: io.d_r + io.d_s + io.margin,
             speed: scenario.limits.v_max,
-            router: crate::route::Router::default(),
+            way: WayRound::new(ROUTE_FROM),
             route_discs: Vec::new(),
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
             heading: None,
@@ -502,13 +524,10 @@ impl Recovery {
                 .filter(|c| (*c - from).norm() < reach)
                 .map(|c| Disc { centre: *c, radius: self.robot_radius }),
         );
-        if (goal - from).norm() > ROUTE_FROM && !crate::route::clear(from, goal, &self.route_discs) {
-            if let Some(len) = self.router.shortest(from, goal, &self.route_discs) {
-                let w = along(self.router.path(), ROUTE_LOOKAHEAD);
-                return crate::tracking::pursue_via(own, w, len, reference.input.x, &self.gains);
-            }
+        match self.way.command(own, goal, reference.input.x, &self.route_discs, &self.gains) {
+            Some(u) => u,
+            None => self.blend.mix(own, reference, u_lqr, &self.gains).0,
         }
-        self.blend.mix(own, reference, u_lqr, &self.gains).0
     }
 
     /// The tracked points for the slot points `p` (k, k+1, k+2), out of every obstacle seen in
@@ -523,6 +542,45 @@ impl Recovery {
         );
 
         self.guard.guard(p, &self.discs, self.speed, t)
+    }
+}
+
+/// `filter` mode: pursuit of a point along the shortest way round discs, from [`ROUTE_FROM`]
+/// on, when the straight line to it is blocked ([`crate::route`]). A follower's way to its
+/// tracked point ([`Recovery::command`]) and the leader's to its reference: a leader held by
+/// the safety layer against a cluster of overlapping obstacles across its path, which the
+/// sideways detour does not clear, stood there for the last 10 s of a run, its reference
+/// 12 m on and its followers stopped behind it (sweep seed 91, field 106).
+#[derive(Debug, Clone)]
+struct WayRound {
+    router: crate::route::Router,
+    /// From this distance to the goal on (m).
+    from: f64,
+}
+
+impl WayRound {
+    fn new(from: f64) -> Self {
+        Self { router: crate::route::Router::default(), from }
+    }
+
+    /// The command toward `goal` (m) round `discs` for a robot at `own` whose reference moves
+    /// at `v_r`, or `None` when the straight line is clear (or it is within [`ROUTE_FROM`], or
+    /// there is no way).
+    fn command(
+        &mut self,
+        own: &Pose,
+        goal: Vector2<f64>,
+        v_r: f64,
+        discs: &[Disc],
+        gains: &KanayamaGains,
+    ) -> Option<Command> {
+        let from = own.xy();
+        if (goal - from).norm() <= self.from || crate::route::clear(from, goal, discs) {
+            return None;
+        }
+        let len = self.router.shortest(from, goal, discs)?;
+        let w = along(self.router.path(), ROUTE_LOOKAHEAD);
+        Some(crate::tracking::pursue_via(own, w, len, v_r, gains))
     }
 }
 

@@ -228,6 +228,21 @@ mod tests {
     }
 
     #[test]
+    fn a_leader_boxed_in_by_a_cluster_goes_round_it_to_its_reference() {
+        // Sweep seed 91, field 106: three overlapping obstacles across the path. The leader,
+        // held by the safety layer against them, stood there for the last 10 s, its reference
+        // 12 m on and f2 0.59 m from its slot at the end. The way round brings all back.
+        let (s, _) = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "obstacles=[{position=[15.709,13.236]},{position=[17.390,13.449]},{position=[16.529,13.042]}]",
+            ],
+        );
+        assert_kept_clear_and_back(&s, true);
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);
