@@ -545,8 +545,9 @@ impl Recovery {
     }
 }
 
-/// `filter` mode: pursuit of a point along the shortest way round discs, from [`ROUTE_FROM`]
-/// on, when the straight line to it is blocked ([`crate::route`]). A follower's way to its
+/// `filter` mode: pursuit of a point along the shortest way round discs, from a distance to it
+/// on ([`ROUTE_FROM`] for a follower, [`LEADER_ROUTE_FROM`] for the leader), when the straight
+/// line to it is blocked ([`crate::route`]). A follower's way to its
 /// tracked point ([`Recovery::command`]) and the leader's to its reference: a leader held by
 /// the safety layer against a cluster of overlapping obstacles across its path, which the
 /// sideways detour does not clear, stood there for the last 10 s of a run, its reference
@@ -564,7 +565,7 @@ impl WayRound {
     }
 
     /// The command toward `goal` (m) round `discs` for a robot at `own` whose reference moves
-    /// at `v_r`, or `None` when the straight line is clear (or it is within [`ROUTE_FROM`], or
+    /// at `v_r`, or `None` when the straight line is clear (or the goal is within `from`, or
     /// there is no way).
     fn command(
         &mut self,
