@@ -181,6 +181,12 @@ mod tests {
         }
     }
 
+    /// A 40 s paper-part1 run (filter mode) with the obstacles at `positions`, as `formation
+    /// sweep` runs a field: `"{position=[x,y]},…"`.
+    fn part1_field(positions: &str) -> Summary {
+        run("paper-part1", &["duration=40", &format!("obstacles=[{positions}]")]).0
+    }
+
     /// Every robot kept d_s from every obstacle and robot and ended within 0.05 m of its slot;
     /// every follower (and the leader too if `leader`) was never 5 m or more from it.
     fn assert_kept_clear_and_back(s: &Summary, leader: bool) {
@@ -201,13 +207,7 @@ mod tests {
         // The field of issue 12: with the paper-part1 path and these three obstacles the
         // follower f2 ended 29 m from its slot (it looped near (−5, 3)) and the leader detoured
         // 5 m. Now every robot keeps d_s and every follower ends within 0.05 m of its slot.
-        let (s, _) = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "obstacles=[{position=[4.672,4.189]},{position=[6.147,4.553]},{position=[10.969,10.854]}]",
-            ],
-        );
+        let s = part1_field("{position=[4.672,4.189]},{position=[6.147,4.553]},{position=[10.969,10.854]}");
         assert_kept_clear_and_back(&s, false);
         assert!(robot(&s, "leader").max_deviation < 1.5, "{:?}", robot(&s, "leader"));
     }
@@ -217,13 +217,7 @@ mod tests {
         // A random field (sweep seed 7, field 12): f2's slot lay beyond two obstacles 1.15 m
         // apart; it drove into the gap and the safety layer held it there, still 4.3 m from
         // its slot at the end (17.8 m at worst). The route round the pair brings it back.
-        let (s, _) = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "obstacles=[{position=[11.585,7.696]},{position=[11.766,10.309]},{position=[11.096,6.649]}]",
-            ],
-        );
+        let s = part1_field("{position=[11.585,7.696]},{position=[11.766,10.309]},{position=[11.096,6.649]}");
         assert_kept_clear_and_back(&s, true);
     }
 
@@ -232,13 +226,7 @@ mod tests {
         // Sweep seed 91, field 106: three overlapping obstacles across the path. The leader,
         // held by the safety layer against them, stood there for the last 10 s, its reference
         // 12 m on and f2 0.59 m from its slot at the end. The way round brings all back.
-        let (s, _) = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "obstacles=[{position=[15.709,13.236]},{position=[17.390,13.449]},{position=[16.529,13.042]}]",
-            ],
-        );
+        let s = part1_field("{position=[15.709,13.236]},{position=[17.390,13.449]},{position=[16.529,13.042]}");
         assert_kept_clear_and_back(&s, true);
     }
 
