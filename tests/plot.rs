@@ -3,7 +3,7 @@
 use crate::util::{Scratch, exclusive, formation, text};
 use std::path::Path;
 
-/// The figure files, and the size of those whose size is fixed (launch/src/plot.rs).
+/// The figure files, and the size of those whose size is fixed (launch/src/plot/mod.rs).
 const FIGURES: [(&str, Option<(u32, u32)>); 6] = [
     ("trajectories", None),
     ("estimation_errors", Some((1200, 900))),
