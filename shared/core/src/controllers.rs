@@ -319,14 +319,14 @@ impl LeaderController {
         self.out.events.clear();
         self.out.events.extend_from_slice(events);
         let inside_turns = self.ioaa.config().clear_all;
-        let offsets: [f64; 4] = std::array::from_fn(|j| {
-            let d = self.ioaa.detour_offset(k + j as u64);
-            if inside_turns {
-                crate::ioaa::offset_within_turn(d, &plan.at(times.at(kappa + j as f64 * sigma)))
-            } else {
-                d
-            }
-        });
+        let raw: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
+        let offsets = if inside_turns {
+            use crate::ioaa::{TURN_APPROACH_SPEED, TURN_LOOKAHEAD, offsets_within_turns};
+            let plan_at = |i: usize| plan.at(times.at(kappa + i as f64 * sigma));
+            offsets_within_turns(raw, plan_at, (TURN_LOOKAHEAD / t).ceil() as usize, TURN_APPROACH_SPEED * t)
+        } else {
+            raw
+        };
         let (reference, next_input) = if offsets.iter().all(|d| *d == 0.0) {
             (Reference { pose: base[0], input: input(0) }, input(1))
         } else {
@@ -353,7 +353,10 @@ impl LeaderController {
                 .extend(scan.iter().map(|o| Disc { centre: crate::sensor::world_position(&est, &o.rel), radius }));
             u = match self.way.command(&est, r.pose.xy(), r.input.x, &self.discs, gains) {
                 Some(c) => c,
-                None => blend.mix(&est, &r, u, gains).0,
+                None => {
+                    let off = (est.xy() - r.pose.xy()).norm();
+                    turn_within_plan(blend.mix(&est, &r, u, gains).0, plan.at(times.at(kappa)).y * sigma, off)
+                }
             };
         }
         if let (true, Some((_, sw))) = (switching, &self.switch) {
@@ -391,6 +394,37 @@ impl LeaderController {
         &self.out
     }
 }
+
+/// `filter` mode: how much faster (rad/s) than its plan the leader may turn while it tracks
+/// its reference ([`turn_within_plan`]).
+const LEADER_TURN_EXCESS: f64 = 0.25;
+
+/// `filter` mode: the leader's tracking command `u` with its turn rate held to the plan's
+/// |`omega_plan`| plus [`LEADER_TURN_EXCESS`], near its reference. The leader's heading carries
+/// its followers' slots: turning at ω swings a slot l away at l·ω. Its reference can ask for
+/// much more than the plan where the detour moves sideways faster than the reference moves
+/// forward (inside a turn, or with the reference paced nearly to a stop): there the leader
+/// turned on the spot at up to its 10 rad/s limit, 2.6 rad in a second, and left a follower
+/// 1.7 m behind it 3-5 m from its swinging slot (13 of the 15 fields of sweep seeds 62595 and
+/// 1234567 where a follower went beyond 3 m). Held, the leader lags its reference a little for
+/// a while and the slots stay where a follower can keep up. The hold fades out between
+/// [`TURN_HELD_WITHIN`] and twice that from the reference (`offset`, m), and is not used while
+/// the leader goes the way round a cluster of obstacles ([`WayRound`]): held at any distance, a
+/// leader the safety layer had kept 2-3 m behind its reference circled it for 10 s at the held
+/// rate (sweep seed 424, field 1). With [`crate::ioaa::offsets_within_turns`], on eleven
+/// 200-field sweeps fields with a follower beyond 3 m went from 42 to 29 (seeds 62595, 2718,
+/// 8080: 9, 8, 3 to 3, 3, 3; the formation RMS mean from 0.082, 0.088, 0.083 m to 0.071,
+/// 0.073, 0.072 m). An excess of 0.5 rad/s gave 4, 5, 2 there and 1 rad/s 5, 5, 2 (held at any
+/// distance); fading from 0.5 m instead of 1 m gave 5 more such fields on six seeds.
+fn turn_within_plan(u: Command, omega_plan: f64, offset: f64) -> Command {
+    let cap = omega_plan.abs() + LEADER_TURN_EXCESS;
+    let free = crate::tracking::smoothstep(offset / TURN_HELD_WITHIN - 1.0);
+    Command::new(u.x, u.y.clamp(-cap, cap) * (1.0 - free) + u.y * free)
+}
+
+/// The distance (m) from its reference within which the leader's turn rate is held
+/// ([`turn_within_plan`]).
+const TURN_HELD_WITHIN: f64 = 1.0;
 
 /// What a follower computed at a tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -947,6 +981,22 @@ impl FollowerController {
 mod tests {
     use super::*;
     use crate::reference::slot_point;
+
+    #[test]
+    fn the_leader_turns_at_most_a_little_faster_than_its_plan_near_its_reference() {
+        let u = Command::new(0.2, -8.0);
+        // Near the reference: the plan's 0.6 rad/s plus the excess, on either side.
+        let held = turn_within_plan(u, 0.6, 0.1);
+        assert_eq!(held, Command::new(0.2, -(0.6 + LEADER_TURN_EXCESS)));
+        assert_eq!(turn_within_plan(-u, -0.6, 0.0).y, 0.6 + LEADER_TURN_EXCESS);
+        // Within the cap: unchanged.
+        assert_eq!(turn_within_plan(Command::new(1.0, 0.7), 0.6, 0.2), Command::new(1.0, 0.7));
+        // Far from it (twice the distance on) the tracking law's turn as it is, and in between a
+        // turn rate that grows with the distance.
+        assert_eq!(turn_within_plan(u, 0.6, 2.0 * TURN_HELD_WITHIN), u);
+        let mid = turn_within_plan(u, 0.6, 1.5 * TURN_HELD_WITHIN).y;
+        assert!(mid < held.y && mid > u.y, "{mid}");
+    }
 
     /// The leader of paper-part1 in `mode`, stepped `ticks` ticks on its own reference with the
     /// followers at `followers(k, leader pose)`; returns it and the path of its reference.

@@ -683,14 +683,60 @@ pub const INSIDE_TURN: f64 = 0.8;
 /// paper-part1's path where it turns left at 1.02 rad/m did that: the leader's reference stood
 /// still and reversed, the leader turned round on the spot and its slots 1.5-1.7 m behind it
 /// swung 3 m in 0.7 s (sweep seed 91, field 56). So there κd is held to [`INSIDE_TURN`]: the
-/// reference keeps at least half the plan's speed, and comes back out to d as the turn eases
-/// (the safety layer, not the detour, keeps the leader off the obstacle in between).
+/// reference keeps (1 − [`INSIDE_TURN`]) of the plan's speed, and comes back out to d as the
+/// turn eases (the safety layer, not the detour, keeps the leader off the obstacle in between).
+/// The leader applies the bound ahead of time ([`offsets_within_turns`]).
 pub fn offset_within_turn(d: f64, u: &crate::model::Command) -> f64 {
+    d.signum() * d.abs().min(inside_turn_bound(d.signum(), u))
+}
+
+/// The largest |offset| on `side` (+1 left, −1 right) of a plan turning with `u`
+/// ([`offset_within_turn`]): [`INSIDE_TURN`]/|κ| on the inside of a turn, ∞ elsewhere.
+pub fn inside_turn_bound(side: f64, u: &crate::model::Command) -> f64 {
     if u.x.abs() < 1e-9 {
-        return d;
+        return f64::INFINITY;
     }
-    let kappa = u.y / u.x;
-    if kappa * d <= INSIDE_TURN { d } else { INSIDE_TURN / kappa }
+    let kappa = side * u.y / u.x;
+    if kappa > 0.0 { INSIDE_TURN / kappa } else { f64::INFINITY }
+}
+
+/// `filter` mode: how fast (m/s) the leader's detour may be drawn in ahead of a turn
+/// ([`offsets_within_turns`]).
+pub const TURN_APPROACH_SPEED: f64 = 0.3;
+
+/// `filter` mode: how far ahead (s) the leader looks for the turns that bound its detour.
+pub const TURN_LOOKAHEAD: f64 = 3.0;
+
+/// `filter` mode: the leader's detour offsets `raw` (m, left positive, at the next ticks)
+/// bounded inside the turns of its plan ([`offset_within_turn`]) so that they are drawn in to
+/// the bound no faster than `approach` (m per tick); out of a turn they widen as its bound does. `input(i)` is the plan's input i ticks on, for
+/// i < `horizon` + N. Clamped tick by tick, the offset followed INSIDE_TURN/κ as κ grew into
+/// a turn, at up to 2.9 m/s sideways against the reference's 0.2 m/s forward: its heading
+/// jumped by 1.4-1.6 rad in one tick (ω_r of 55-170 rad/s), the leader turned on the spot at
+/// its 10 rad/s limit and swung its slots several metres (in 6 of the 9 fields of sweep seed
+/// 62595 where a follower was beyond 3 m). Here the bound is the envelope
+/// E_i = min over j ≥ i of (B_j + approach·(j − i)), which falls by at most `approach` a tick,
+/// computed backward from the horizon in one pass.
+pub fn offsets_within_turns<const N: usize>(
+    raw: [f64; N],
+    input: impl Fn(usize) -> crate::model::Command,
+    horizon: usize,
+    approach: f64,
+) -> [f64; N] {
+    let Some(side) = raw.iter().copied().find(|d| *d != 0.0).map(f64::signum) else {
+        return raw;
+    };
+    let mut out = raw;
+    let mut envelope = f64::INFINITY;
+    for i in (0..horizon + N).rev() {
+        envelope = inside_turn_bound(side, &input(i)).min(envelope + approach);
+        if let Some(d) = out.get_mut(i) {
+            if *d * side > 0.0 {
+                *d = side * d.abs().min(envelope);
+            }
+        }
+    }
+    out
 }
 
 /// The leader's sideways shift (m, left positive) of the shortest detour that keeps every
@@ -1043,6 +1089,40 @@ mod tests {
         assert_eq!(offset_within_turn(d, &Command::new(0.98, 0.0)), d);
         assert_eq!(offset_within_turn(d, &Command::new(0.0, 1.0)), d);
         assert_eq!(offset_within_turn(0.3, &u), 0.3);
+    }
+
+    #[test]
+    fn a_detour_is_drawn_in_ahead_of_a_turn_no_faster_than_its_approach_speed() {
+        // paper-part1's plan from a straight stretch into its sharpest left turn, and a 1.5 m
+        // detour to the left: tick by tick the bound falls at up to 3 m/s as κ grows.
+        let t = 0.01;
+        let plan = |i: usize| Command::new(0.98, (1.1 * i as f64 * t).sin());
+        let approach = TURN_APPROACH_SPEED * t;
+        let horizon = (TURN_LOOKAHEAD / t) as usize;
+        let d = 1.5;
+        let mut last = None::<f64>;
+        let (mut fastest, mut fastest_clamped) = (0.0f64, 0.0f64);
+        for k in 0..200 {
+            let off = offsets_within_turns([d; 3], |i| plan(k + i), horizon, approach);
+            // Never beyond the tick's own bound, never beyond the plan, on its side.
+            assert!(off[0] <= offset_within_turn(d, &plan(k)) + 1e-12 && off[0] > 0.0, "{k}: {off:?}");
+            // The ticks ahead agree with what the next call computes for them.
+            let next = offsets_within_turns([d; 3], |i| plan(k + 1 + i), horizon, approach);
+            assert!((next[0] - off[1]).abs() < 1e-12);
+            // Drawn in (falling): at most `approach` a tick; tick by tick it fell far faster.
+            // (Out of the turn it may widen as fast as the bound rises.)
+            if let Some(l) = last {
+                fastest = fastest.max(l - off[0]);
+                let clamped = offset_within_turn(d, &plan(k - 1)) - offset_within_turn(d, &plan(k));
+                fastest_clamped = fastest_clamped.max(clamped);
+            }
+            last = Some(off[0]);
+        }
+        assert!(fastest <= approach + 1e-12, "{fastest}");
+        assert!(fastest_clamped > 5.0 * approach, "{fastest_clamped}");
+        // The other side of the turn, and no detour: as planned.
+        assert_eq!(offsets_within_turns([-d; 3], plan, horizon, approach), [-d; 3]);
+        assert_eq!(offsets_within_turns([0.0; 3], plan, horizon, approach), [0.0; 3]);
     }
 
     #[test]
