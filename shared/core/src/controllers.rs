@@ -456,9 +456,18 @@ struct Recovery {
     obstacle_radius: f64,
     speed: f64,
     way: WayRound,
-    /// The obstacles' discs and the other robots' (radius `robot_radius`) for the route.
+    /// The obstacles' discs (radius `route_radius`) and the other robots' (radius
+    /// `robot_radius`) for the route.
     route_discs: Vec<Disc>,
     robot_radius: f64,
+    /// d_s + margin: the clearance the safety layer keeps, and its margin, not the tracked
+    /// slots' d_r + d_s + margin. With the slots' clearance the way was closed through any gap
+    /// under 1.8 m between obstacle centres, though the safety layer lets a robot through from
+    /// 1.2 m: a follower already in such a gap turned back and went round the far side of an
+    /// obstacle at v_max, 4.9 m from its slot (sweep seed 62595, field 59). On seeds 62595,
+    /// 2718 and 424 (200 fields each) fields with a follower beyond 3 m went from 3, 3, 7 to 0,
+    /// 0, 2 (1, 0, 2 with 0.8 m).
+    route_radius: f64,
     /// The reference heading of the last tick the tracked point moved ([`Self::steady`]).
     heading: Option<f64>,
 }
@@ -518,6 +527,7 @@ impl Recovery {
             way: WayRound::new(ROUTE_FROM),
             route_discs: Vec::new(),
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
+            route_radius: io.d_s + io.margin,
             heading: None,
         }
     }
@@ -543,15 +553,16 @@ impl Recovery {
 
     /// The command: the blend of [`crate::tracking`], or, when the straight line to the tracked
     /// point is blocked by an obstacle's disc (from [`ROUTE_FROM`] on), pursuit along the
-    /// shortest way round ([`crate::route`], on the discs of the last [`Self::guard`] and the
-    /// other robots' discs of radius d_s + margin: a follower whose slot is on the far side of
-    /// the leader goes round it instead of stopping face to face with it).
+    /// shortest way round ([`crate::route`], on discs of radius d_s + margin round the obstacles
+    /// of the last [`Self::guard`] and round the other robots: a follower whose slot is on the
+    /// far side of the leader goes round it instead of stopping face to face with it).
     fn command(&mut self, own: &Pose, reference: &Reference, u_lqr: Command, others: &[Vector2<f64>]) -> Command {
         let goal = reference.pose.xy();
         let from = own.xy();
         let reach = (goal - from).norm() + self.robot_radius;
         self.route_discs.clear();
-        self.route_discs.extend_from_slice(&self.discs);
+        let r = self.route_radius;
+        self.route_discs.extend(self.discs.iter().map(|d| Disc { centre: d.centre, radius: r }));
         self.route_discs.extend(
             others
                 .iter()
