@@ -322,8 +322,9 @@ impl LeaderController {
         let raw: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
         let offsets = if inside_turns {
             use crate::ioaa::{TURN_APPROACH_SPEED, TURN_LOOKAHEAD, offsets_within_turns};
-            let plan_at = |i: usize| plan.at(times.at(kappa + i as f64 * sigma));
-            offsets_within_turns(raw, plan_at, (TURN_LOOKAHEAD / t).ceil() as usize, TURN_APPROACH_SPEED * t)
+            // The bound is the inputs' curvature ω/v, the same at any pace σ.
+            let ahead = |i: usize| input(i as u64);
+            offsets_within_turns(raw, ahead, (TURN_LOOKAHEAD / t).ceil() as usize, TURN_APPROACH_SPEED * t)
         } else {
             raw
         };
@@ -355,7 +356,7 @@ impl LeaderController {
                 Some(c) => c,
                 None => {
                     let off = (est.xy() - r.pose.xy()).norm();
-                    turn_within_plan(blend.mix(&est, &r, u, gains).0, plan.at(times.at(kappa)).y * sigma, off)
+                    turn_within_plan(blend.mix(&est, &r, u, gains).0, input(0).y, off)
                 }
             };
         }
