@@ -660,9 +660,12 @@ fn along(path: &[Vector2<f64>], d: f64) -> Vector2<f64> {
 /// moves from what the plant last applied by at most `[limits] a_max`·T and `alpha_max`·T a
 /// tick, until the controller's own command has been reached for [`SoftStart::RELEASE`] ticks
 /// in a row. Once the ramp the gap at its first tick needs and [`SoftStart::GRACE`] ticks more
-/// are over, the limits widen by [`SoftStart::WIDEN`] a tick and it lets go the first tick the
-/// command is reached: it ends in bounded time without a jump (a gap of 5 ticks' limit closes
-/// in 4 ticks, none above 1.8 times the limit). Without it a follower braked to a stop while its
+/// are over, the limits widen by [`SoftStart::WIDEN`] a tick, up to [`SoftStart::WIDEST`] times
+/// the limits, and it lets go the first tick the command is reached. Should the demand still
+/// run away after [`SoftStart::AT_WIDEST`] ticks at the widest, they widen on without bound: it
+/// ends in bounded time without a jump. (Widened without a cap from the first, a follower whose
+/// demand ran 0.3 m/s and 2 rad/s ahead of the ramp 1.8 s after its leader's restart was let go
+/// at 6 m/s² against a_max = 2 m/s².) Without it a follower braked to a stop while its
 /// leader was restarted asked for 3 m/s at once when the leader came back (38-60 m/s² and
 /// 100-130 rad/s² in one tick, against a_max = 2 m/s², alpha_max = 10 rad/s²). A slew limit
 /// inside the loop adds lag: where the recovery law's demand changes faster than the limit the
@@ -682,6 +685,10 @@ pub struct SoftStart {
     grace: u32,
     /// How much the limits have widened.
     widened: f64,
+    /// Ticks at [`Self::WIDEST`] so far (a full arm only).
+    at_widest: u32,
+    /// Armed by [`Self::arm`] (capped widening) rather than [`Self::arm_brief`].
+    full: bool,
     armed: bool,
 }
 
@@ -695,12 +702,20 @@ impl SoftStart {
     /// By how much the limits widen a tick after that.
     pub const WIDEN: f64 = 1.2;
 
+    /// How far the limits of a full arm widen: a robot resuming from a stop never changes its
+    /// command faster than this times a_max and alpha_max while the demand comes within reach.
+    pub const WIDEST: f64 = 1.75;
+
+    /// Ticks at [`Self::WIDEST`] after which the limits widen on without bound (a demand that
+    /// runs away faster than that: the loop weaving under the limit, issue 14).
+    pub const AT_WIDEST: u32 = 100;
+
     /// Ticks [`Self::arm_brief`] keeps the limits before they widen.
     pub const BRIEF: u32 = 2;
 
     /// Armed: the next commands change within the limits.
     pub fn arm(&mut self) {
-        *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, armed: true };
+        *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, at_widest: 0, full: true, armed: true };
     }
 
     /// Armed briefly, to spread a held tick's jump (the controller two ticks on from the
@@ -712,7 +727,7 @@ impl SoftStart {
     /// while its law asked for −3 m/s, 2.5 m past its slot. Already armed, it goes on as it was.
     pub fn arm_brief(&mut self) {
         if !self.armed {
-            *self = Self { free: 0, left: Some(Self::BRIEF), grace: 0, widened: 1.0, armed: true };
+            *self = Self { left: Some(Self::BRIEF), widened: 1.0, armed: true, ..Self::default() };
         }
     }
 
@@ -735,7 +750,13 @@ impl SoftStart {
         });
         let widening = *left == 0;
         if widening {
-            self.widened *= Self::WIDEN;
+            if !self.full || self.at_widest >= Self::AT_WIDEST {
+                self.widened *= Self::WIDEN;
+            } else if self.widened < Self::WIDEST {
+                self.widened = (self.widened * Self::WIDEN).min(Self::WIDEST);
+            } else {
+                self.at_widest += 1;
+            }
         } else {
             *left -= 1;
         }
@@ -1090,17 +1111,30 @@ mod tests {
         assert_eq!(from, want);
         assert!((149..=150).contains(&(ticks - SoftStart::RELEASE as usize)), "{ticks}");
         // A demand that keeps running away (a loop weaving under the limit) is let go once the
-        // ramp for the first gap and GRACE ticks are over.
-        soft.arm();
-        let (mut from, mut ticks) = (Command::zeros(), 0);
-        while soft.armed() {
-            from = soft.limit(from + Command::new(0.0, 2.0 * lim.alpha_max * t), from, &lim, t);
-            ticks += 1;
-            assert!(ticks < 1000);
-        }
-        // 52 ticks of the limit, then widening by 1.2 a tick: 1.2^4 = 2.07 > 2, the demand's
-        // own rate, so the 4th widened tick reaches it and lets go.
-        assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 4, "{ticks}");
+        // ramp for the first gap, GRACE ticks, and AT_WIDEST ticks at the widest are over.
+        let runaway = |rate: f64| {
+            let mut soft = SoftStart::default();
+            soft.arm();
+            let (mut from, mut ticks, mut fastest) = (Command::zeros(), 0, 0.0_f64);
+            while soft.armed() {
+                let u = soft.limit(from + Command::new(0.0, rate * lim.alpha_max * t), from, &lim, t);
+                fastest = fastest.max((u.y - from.y).abs() / (lim.alpha_max * t));
+                from = u;
+                ticks += 1;
+                assert!(ticks < 1000);
+            }
+            (ticks, fastest)
+        };
+        // Twice the limit: 52 ticks of the limit, widening by 1.2 a tick to 1.75 (4 ticks),
+        // AT_WIDEST ticks there, then 1.75 · 1.2 = 2.1 > 2 reaches it (a step of the demand's
+        // own 2) and lets go.
+        let (ticks, fastest) = runaway(2.0);
+        assert_eq!(ticks, 2 + SoftStart::GRACE as usize + 4 + SoftStart::AT_WIDEST as usize + 1, "{ticks}");
+        assert!((fastest - 2.0).abs() < 1e-9, "{fastest}");
+        // 1.5 times the limit: reached at 1.728 on the way to the widest, never faster.
+        let (ticks, fastest) = runaway(1.5);
+        assert!(ticks < 2 + SoftStart::GRACE as usize + 20, "{ticks}");
+        assert!(fastest <= SoftStart::WIDEST + 1e-9, "{fastest}");
     }
 
     #[test]
