@@ -59,8 +59,8 @@ pub fn label_from_argv(argv: &[&str]) -> String {
     let bin = argv.first().map_or("?", |a| a.rsplit('/').next().unwrap_or(a));
     match bin {
         "obstacle-sensor" => "sensor".to_string(),
-        "follower" => match argv.iter().position(|a| *a == "--slot").and_then(|i| argv.get(i + 1)) {
-            Some(n) => format!("f{n}"),
+        "follower" => match argv.iter().position(|a| *a == "--slot").and_then(|i| argv.get(i + 1)?.parse().ok()) {
+            Some(n) => formation_core::scenario::robot_name(n),
             None => "follower".to_string(),
         },
         b => b.to_string(),

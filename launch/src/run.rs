@@ -1,7 +1,7 @@
 //! `formation run`: the whole system as separate processes over iceoryx2.
 
 use anyhow::{Context, bail};
-use formation_core::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultTarget, FaultTime};
+use formation_core::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultKind, FaultTarget, FaultTime};
 use formation_core::scenario::Scenario;
 use formation_ipc::children::{Children, StartFailure, wait_until_ready};
 use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
@@ -217,20 +217,21 @@ impl Supervisor {
                     }
                 }
             };
-            let (sig, kind) = match action {
-                FaultAction::Kill => (Signal::SIGKILL, "kill"),
-                FaultAction::Stop => (Signal::SIGSTOP, "stop"),
-                FaultAction::Cont => (Signal::SIGCONT, "cont"),
+            let kind = FaultKind::from(action);
+            let sig = match action {
+                FaultAction::Kill => Signal::SIGKILL,
+                FaultAction::Stop => Signal::SIGSTOP,
+                FaultAction::Cont => Signal::SIGCONT,
                 FaultAction::Lie => {
                     // The follower was started with --lie-at and lies by itself.
-                    self.log.push(FaultRecord { robot: name, kind: "lie".to_string(), at: t });
+                    self.log.push(FaultRecord { robot: name, kind, at: t });
                     self.injections[i].1 = f64::INFINITY;
                     continue;
                 }
             };
             if !name.is_empty() && children.signal(&name, sig) {
                 tracing::warn!("t = {t:.2} s: injected {kind} into {name}");
-                self.log.push(FaultRecord { robot: name, kind: kind.to_string(), at: t });
+                self.log.push(FaultRecord { robot: name, kind, at: t });
             }
             self.injections[i].1 = match time {
                 FaultTime::Every(p) => due + p,
@@ -258,7 +259,7 @@ impl Supervisor {
             children.spawn(&name, &bin_dir()?.join(bin), &args)?;
             self.started.insert(name.clone(), Instant::now());
             tracing::info!("t = {t:.2} s: restarted {name}");
-            self.log.push(FaultRecord { robot: name, kind: "restart".to_string(), at: t });
+            self.log.push(FaultRecord { robot: name, kind: FaultKind::Restart, at: t });
         }
         Ok(())
     }
@@ -266,7 +267,7 @@ impl Supervisor {
     /// A child ended at run time `t`: note it and maybe schedule its restart.
     fn exited(&mut self, name: &str, status: std::process::ExitStatus, t: f64) -> anyhow::Result<()> {
         tracing::warn!("t = {t:.2} s: {name} ended ({status})");
-        self.log.push(FaultRecord { robot: name.to_string(), kind: "exit".to_string(), at: t });
+        self.log.push(FaultRecord { robot: name.to_string(), kind: FaultKind::Exit, at: t });
         let n = self.restarts.entry(name.to_string()).or_default();
         let restart =
             self.policy.restart == formation_core::faults::RestartPolicy::OnFailure && *n < self.policy.max_restarts;

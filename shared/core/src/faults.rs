@@ -17,6 +17,56 @@ pub enum FaultAction {
     Lie,
 }
 
+/// What happened to a process, as the flight log and `summary.json → faults` record it: an
+/// injected [`FaultAction`], or what the supervisor saw and did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FaultKind {
+    /// SIGKILL injected.
+    Kill,
+    /// SIGSTOP injected.
+    Stop,
+    /// SIGCONT injected.
+    Cont,
+    /// A lying controller injected.
+    Lie,
+    /// The process ended by itself.
+    Exit,
+    /// The supervisor started it again.
+    Restart,
+}
+
+impl FaultKind {
+    /// Its name in `--inject`, the log and `summary.json`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Kill => "kill",
+            Self::Stop => "stop",
+            Self::Cont => "cont",
+            Self::Lie => "lie",
+            Self::Exit => "exit",
+            Self::Restart => "restart",
+        }
+    }
+}
+
+impl From<FaultAction> for FaultKind {
+    fn from(a: FaultAction) -> Self {
+        match a {
+            FaultAction::Kill => Self::Kill,
+            FaultAction::Stop => Self::Stop,
+            FaultAction::Cont => Self::Cont,
+            FaultAction::Lie => Self::Lie,
+        }
+    }
+}
+
+impl fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Which process.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum FaultTarget {
@@ -94,13 +144,10 @@ impl std::str::FromStr for Fault {
             let seconds = parse_duration(d).map_err(|e| bad(&e))?;
             return Ok(Fault::Delay { target: target.to_string(), seconds });
         }
-        let action = match action {
-            "kill" => FaultAction::Kill,
-            "stop" => FaultAction::Stop,
-            "cont" => FaultAction::Cont,
-            "lie" => FaultAction::Lie,
-            other => return Err(bad(&format!("unknown action `{other}`"))),
-        };
+        let action = [FaultAction::Kill, FaultAction::Stop, FaultAction::Cont, FaultAction::Lie]
+            .into_iter()
+            .find(|a| FaultKind::from(*a).as_str() == action)
+            .ok_or_else(|| bad(&format!("unknown action `{action}`")))?;
         let (target, when) = rest.split_once('@').ok_or_else(|| bad("expected TARGET@TIME"))?;
         let target = match target {
             "random-follower" => FaultTarget::RandomFollower,
@@ -127,12 +174,7 @@ impl fmt::Display for Fault {
         match self {
             Fault::Delay { target, seconds } => write!(f, "delay:{target}:{}ms", seconds * 1e3),
             Fault::Signal { action, target, time } => {
-                let a = match action {
-                    FaultAction::Kill => "kill",
-                    FaultAction::Stop => "stop",
-                    FaultAction::Cont => "cont",
-                    FaultAction::Lie => "lie",
-                };
+                let a = FaultKind::from(*action).as_str();
                 let t = match target {
                     FaultTarget::Named(n) => n.as_str(),
                     FaultTarget::RandomFollower => "random-follower",
@@ -198,6 +240,25 @@ pub enum RestartPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_fault_kind_has_one_name_in_inject_the_log_and_the_summary() {
+        let all =
+            [FaultKind::Kill, FaultKind::Stop, FaultKind::Cont, FaultKind::Lie, FaultKind::Exit, FaultKind::Restart];
+        for k in all {
+            assert_eq!(serde_json::to_value(k).unwrap(), serde_json::Value::from(k.as_str()));
+            assert_eq!(k.to_string(), k.as_str());
+        }
+        for a in [FaultAction::Kill, FaultAction::Stop, FaultAction::Cont, FaultAction::Lie] {
+            let spec = format!("{}:f1@5s", FaultKind::from(a));
+            let f: Fault = spec.parse().unwrap();
+            assert_eq!(
+                f,
+                Fault::Signal { action: a, target: FaultTarget::Named("f1".into()), time: FaultTime::At(5.0) }
+            );
+            assert_eq!(f.to_string(), spec);
+        }
+    }
 
     #[test]
     fn parses_the_issue_examples() {

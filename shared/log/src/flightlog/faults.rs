@@ -2,6 +2,7 @@
 
 use super::format::{LogRecord, RowRecord};
 use super::reader::LogContents;
+use formation_core::faults::FaultKind;
 use serde::Serialize;
 
 /// One fault in `summary.json → faults`: seconds of run time, null where it never happened.
@@ -10,7 +11,7 @@ pub struct FaultSummary {
     /// The process.
     pub robot: String,
     /// What happened to it.
-    pub kind: String,
+    pub kind: FaultKind,
     /// When.
     pub at: f64,
     /// When the plant first counted it lost.
@@ -28,13 +29,13 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
     let mut out: Vec<FaultSummary> = Vec::new();
     for r in &contents.records {
         if let LogRecord::Fault(f) = r {
-            match f.kind.as_str() {
-                "restart" | "cont" => {
+            match f.kind {
+                FaultKind::Restart | FaultKind::Cont => {
                     if let Some(open) = out.iter_mut().rev().find(|o| o.robot == f.robot && o.restarted_at.is_none()) {
                         open.restarted_at = Some(f.at);
                     }
                 }
-                "exit" if out.iter().any(|o| o.robot == f.robot && o.restarted_at.is_none()) => {
+                FaultKind::Exit if out.iter().any(|o| o.robot == f.robot && o.restarted_at.is_none()) => {
                     // A process that drives no robot (the plant, the sensor) is detected when
                     // the launcher sees it gone; a robot's when the plant counts it lost.
                     if !names.contains(&f.robot) {
@@ -47,7 +48,7 @@ pub fn fault_summaries(contents: &LogContents) -> Vec<FaultSummary> {
                 }
                 _ => out.push(FaultSummary {
                     robot: f.robot.clone(),
-                    kind: f.kind.clone(),
+                    kind: f.kind,
                     at: f.at,
                     detected_at: None,
                     restarted_at: None,

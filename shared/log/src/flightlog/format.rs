@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 /// The first 8 bytes of every flight log.
 pub const MAGIC: &[u8; 8] = b"FMLOG\0v1";
-/// The format version written in the header record.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version written in the header record (2: fault kinds as an enum, not strings).
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Who ran, what and how (the first record).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -159,8 +159,8 @@ pub enum LogRecord {
 pub struct FaultRecord {
     /// The process (`f1`, `leader`, `plant`, …).
     pub robot: String,
-    /// `kill`, `stop`, `cont`, `exit` (it ended by itself), `restart`.
-    pub kind: String,
+    /// What happened.
+    pub kind: formation_core::faults::FaultKind,
     /// Run time (s) of the last tick recorded when it happened.
     pub at: f64,
 }

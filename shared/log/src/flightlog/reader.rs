@@ -228,10 +228,12 @@ mod tests {
     #[test]
     fn wrong_version_is_rejected() {
         let dir = temp_dir("version");
-        let h = LogHeader { format_version: 2, ..test_header() };
-        let e = LogWriter::create(dir.join("v2.fmlog"), &h).unwrap_err();
+        // A version this reader does not read (the last one, or the next).
+        let other = FORMAT_VERSION + 1;
+        let h = LogHeader { format_version: other, ..test_header() };
+        let e = LogWriter::create(dir.join("other.fmlog"), &h).unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::InvalidInput);
-        assert!(e.to_string().contains("format_version 2"), "{e}");
+        assert!(e.to_string().contains(&format!("format_version {other}")), "{e}");
 
         let mut b = MAGIC.to_vec();
         b.extend(frame(&encoded(&LogRecord::Header(h))));
@@ -241,7 +243,7 @@ mod tests {
         assert!(c.records.is_empty());
         let d = c.damage.unwrap();
         assert_eq!(d.offset, 8);
-        assert!(d.reason.contains("unsupported format_version 2"), "{d}");
+        assert!(d.reason.contains(&format!("unsupported format_version {other}")), "{d}");
 
         let mut b = b"FMLOG\0v2".to_vec();
         b.extend(frame(&encoded(&LogRecord::Header(test_header()))));
@@ -292,6 +294,6 @@ mod tests {
         // Not a flight log at all.
         let d = parse_log(b"t,robot,x,y\n").damage.unwrap();
         assert_eq!(d.offset, 0);
-        assert!(d.reason.starts_with("not a version 1 flight log"), "{d}");
+        assert!(d.reason.starts_with(&format!("not a version {FORMAT_VERSION} flight log")), "{d}");
     }
 }
