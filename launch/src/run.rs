@@ -7,8 +7,7 @@ use formation_ipc::children::{Children, StartFailure, wait_until_ready};
 use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
 use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
 use formation_log::flightlog::{
-    CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, IoaaRecord, LogHeader, LogRecord, LogWriter, RowRecord,
-    TickFrame,
+    CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
 };
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -119,7 +118,7 @@ impl Recorder {
 
     fn on_events(&mut self, ev: &LeaderEvents) {
         let slot = self.pending.entry(ev.tick).or_default();
-        slot.extend(ev.events().map(|e| LogRecord::Ioaa(IoaaRecord::from(&e))));
+        slot.extend(ev.events().map(LogRecord::Ioaa));
         if ev.lambdas > 0 {
             slot.push(LogRecord::Correction(CorrectionRecord {
                 tick: ev.tick,

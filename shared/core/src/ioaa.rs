@@ -136,8 +136,16 @@ impl Serialize for IoaaMode {
     }
 }
 
+impl<'de> Deserialize<'de> for IoaaMode {
+    /// From the [`fmt::Display`] form (as written by [`Serialize`]).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// What happened to an obstacle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum EventKind {
     /// First detected within d_l; y_ob^l latched.
@@ -147,7 +155,7 @@ pub enum EventKind {
 }
 
 /// One IOAA event, for the summary and the flight log.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct IoaaEvent {
     /// Tick of the event.
     pub tick: u64,
@@ -1142,6 +1150,15 @@ mod tests {
         // A detour already going left stays left while that is at most 0.5 m longer.
         assert!((shortest_shift(&[0.8, -0.6], r, 0.3) - 1.7).abs() < 1e-12);
         assert!((shortest_shift(&[2.0, -0.6], r, 0.3) - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_decision_reads_back_from_its_name_and_an_unknown_one_is_refused() {
+        let m = IoaaMode(IoaaMode::DETOUR | IoaaMode::LOWER_RIGHT);
+        let text = serde_json::to_string(&m).unwrap();
+        assert_eq!(serde_json::from_str::<IoaaMode>(&text).unwrap(), m);
+        let e = serde_json::from_str::<IoaaMode>("\"raise_phi1+sideways\"").unwrap_err();
+        assert!(e.to_string().contains("unknown IOAA decision `raise_phi1+sideways`"), "{e}");
     }
 
     #[test]

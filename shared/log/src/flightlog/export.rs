@@ -1,7 +1,8 @@
 //! Export: the `trajectory.csv` and `summary.json` of `formation sim`, or one JSON document.
 
-use super::format::{CorrectionRecord, EndRecord, FaultRecord, IoaaRecord, LogHeader, LogRecord, TickFrame};
+use super::format::{CorrectionRecord, EndRecord, FaultRecord, LogHeader, LogRecord, TickFrame};
 use super::reader::{LogContents, LogDamage};
+use formation_core::ioaa::IoaaEvent;
 use formation_core::model::Command;
 use formation_core::record::{CSV_HEADER, EventSummary, Metrics, Row, Summary, write_row};
 use formation_core::scenario::Scenario;
@@ -39,18 +40,8 @@ fn prepare(contents: &LogContents) -> io::Result<(&LogHeader, Scenario)> {
     Ok((header, scenario))
 }
 
-fn event_summary(e: &IoaaRecord, t: f64) -> io::Result<EventSummary> {
-    let bad =
-        |err: formation_core::ioaa::ParseNameError| invalid_data(format!("IOAA record at tick {}: {err}", e.tick));
-    Ok(EventSummary {
-        t,
-        obstacle: e.obstacle,
-        kind: e.kind.parse().map_err(bad)?,
-        part: e.part.parse().map_err(bad)?,
-        y: e.y,
-        l_d: e.l_d,
-        decision: e.decision.parse().map_err(bad)?,
-    })
+fn event_summary(e: &IoaaEvent, t: f64) -> EventSummary {
+    EventSummary { t, obstacle: e.obstacle, kind: e.kind, part: e.part, y: e.y, l_d: e.l_d, decision: e.decision }
 }
 
 fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary> {
@@ -63,7 +54,7 @@ fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary
                 rows.extend(f.rows.iter().map(Row::from));
                 metrics.add_tick(f.t, &rows);
             }
-            LogRecord::Ioaa(e) => metrics.add_event_summary(event_summary(e, scenario.time(e.tick))?),
+            LogRecord::Ioaa(e) => metrics.add_event_summary(event_summary(e, scenario.time(e.tick))),
             LogRecord::Correction(c) => {
                 metrics.add_correction(scenario.time(c.tick), Command::new(c.du[0], c.du[1]), &c.lambda);
             }
@@ -116,7 +107,7 @@ pub fn export_csv(contents: &LogContents, dir: impl AsRef<Path>) -> io::Result<S
 struct JsonLog<'a> {
     header: Option<&'a LogHeader>,
     ticks: Vec<&'a TickFrame>,
-    ioaa: Vec<&'a IoaaRecord>,
+    ioaa: Vec<&'a IoaaEvent>,
     corrections: Vec<&'a CorrectionRecord>,
     faults: Vec<&'a FaultRecord>,
     end: Option<&'a EndRecord>,
@@ -187,7 +178,7 @@ mod tests {
             };
             w.write(&LogRecord::Tick(frame)).unwrap();
             for e in &tick.leader.events {
-                w.write(&LogRecord::Ioaa(e.into())).unwrap();
+                w.write(&LogRecord::Ioaa(*e)).unwrap();
             }
             if let Some(c) = &tick.leader.correction {
                 let c = CorrectionRecord { tick: tick.k, du: [c.du.x, c.du.y], lambda: c.lambda.clone() };
@@ -300,13 +291,6 @@ mod tests {
         let dir = temp_dir("inconsistent");
         let (bytes, _) = small_log(&dir);
         let good = parse_log(&bytes);
-
-        let mut c = good.clone();
-        if let Some(LogRecord::Ioaa(e)) = c.records.iter_mut().find(|r| matches!(r, LogRecord::Ioaa(_))) {
-            e.decision = "raise_phi1+sideways".to_string();
-        }
-        let e = summarise(&c).unwrap_err();
-        assert_eq!(e.to_string(), "IOAA record at tick 2: unknown IOAA decision `raise_phi1+sideways`");
 
         let mut c = good.clone();
         if let Some(LogRecord::Tick(t)) = c.records.get_mut(1) {

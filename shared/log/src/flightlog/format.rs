@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 
 /// The first 8 bytes of every flight log.
 pub const MAGIC: &[u8; 8] = b"FMLOG\0v1";
-/// The format version written in the header record (2: fault kinds as an enum, not strings).
+/// The format version written in the header record (2: fault kinds, IOAA event kinds and
+/// parts as enums, no longer strings).
 pub const FORMAT_VERSION: u32 = 2;
 
 /// Who ran, what and how (the first record).
@@ -96,25 +97,6 @@ pub struct TickFrame {
     pub period_error_ns: Option<i64>,
 }
 
-/// An IOAA event as logged.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IoaaRecord {
-    /// Tick.
-    pub tick: u64,
-    /// Obstacle index.
-    pub obstacle: u16,
-    /// `detected` or `passed`.
-    pub kind: String,
-    /// Table-1 part, `one` … `five`.
-    pub part: String,
-    /// Latched y_ob (m).
-    pub y: f64,
-    /// l_d of Step 4, if both sides were occupied.
-    pub l_d: Option<f64>,
-    /// Decision after the event, e.g. `raise_phi1+lower_phi2`.
-    pub decision: String,
-}
-
 /// Corrective control applied by the leader.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CorrectionRecord {
@@ -144,8 +126,8 @@ pub enum LogRecord {
     Header(LogHeader),
     /// A plant tick.
     Tick(TickFrame),
-    /// An IOAA event.
-    Ioaa(IoaaRecord),
+    /// An IOAA event, as the leader's controller made it.
+    Ioaa(IoaaEvent),
     /// Corrective control.
     Correction(CorrectionRecord),
     /// A fault: injected, or a process that failed, and what the supervisor did.
@@ -163,21 +145,6 @@ pub struct FaultRecord {
     pub kind: formation_core::faults::FaultKind,
     /// Run time (s) of the last tick recorded when it happened.
     pub at: f64,
-}
-
-impl From<&IoaaEvent> for IoaaRecord {
-    /// The event with its kind, part and decision in the names `summary.json` uses.
-    fn from(e: &IoaaEvent) -> Self {
-        Self {
-            tick: e.tick,
-            obstacle: e.obstacle,
-            kind: e.kind.as_str().to_string(),
-            part: e.part.as_str().to_string(),
-            y: e.y,
-            l_d: e.l_d,
-            decision: e.decision.to_string(),
-        }
-    }
 }
 
 impl LogRecord {

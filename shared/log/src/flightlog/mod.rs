@@ -22,8 +22,7 @@ mod writer;
 pub use export::{export_csv, export_json, summarise};
 pub use faults::{FaultSummary, fault_summaries};
 pub use format::{
-    CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, IoaaRecord, LogHeader, LogRecord, MAGIC, RowRecord,
-    TickFrame,
+    CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, LogHeader, LogRecord, MAGIC, RowRecord, TickFrame,
 };
 pub use reader::{LogContents, LogDamage, parse_log, read_log};
 pub use writer::{FLUSH_EVERY, LogWriter};
@@ -32,10 +31,10 @@ pub use writer::{FLUSH_EVERY, LogWriter};
 #[cfg(test)]
 mod test_support {
     use super::format::{
-        CorrectionRecord, EndRecord, FORMAT_VERSION, FRAME_HEADER, IoaaRecord, LogHeader, LogRecord, MAGIC, RowRecord,
-        TickFrame,
+        CorrectionRecord, EndRecord, FORMAT_VERSION, FRAME_HEADER, LogHeader, LogRecord, MAGIC, RowRecord, TickFrame,
     };
     use super::writer::LogWriter;
+    use formation_core::ioaa::{EventKind, IoaaEvent, IoaaMode, Part};
     use formation_core::scenario::Scenario;
     use formation_core::sim::Simulation;
     use std::path::{Path, PathBuf};
@@ -76,14 +75,14 @@ mod test_support {
                 period_error_ns: Some(-1500),
             }));
         }
-        records.push(LogRecord::Ioaa(IoaaRecord {
+        records.push(LogRecord::Ioaa(IoaaEvent {
             tick: 2,
             obstacle: 1,
-            kind: "detected".to_string(),
-            part: "two".to_string(),
+            kind: EventKind::Detected,
+            part: Part::Two,
             y: 0.75,
             l_d: None,
-            decision: "raise_phi1".to_string(),
+            decision: IoaaMode(IoaaMode::RAISE_LEFT),
         }));
         records.push(LogRecord::Correction(CorrectionRecord { tick: 2, du: [0.0, 0.5], lambda: vec![1.0, -2.0] }));
         records.push(LogRecord::End(EndRecord { ticks: 3, reason: "interrupted".to_string(), wall_time_s: 0.5 }));
