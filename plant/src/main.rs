@@ -4,13 +4,11 @@
 
 use anyhow::Context;
 use clap::Parser;
-use formation_core::scenario::TimingMode;
 use formation_ipc::messages::{MAX_ROBOTS, Measurement, Progress, Record, Truth};
 use formation_ipc::process::{RunArgs, main_with};
 use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, announce_ready, command_subscriber, events};
 use iceoryx2::prelude::*;
 use std::process::ExitCode;
-use std::time::Instant;
 
 /// The plant of a formation run.
 ///
@@ -46,8 +44,10 @@ struct Args {
 }
 
 mod tick;
+mod wake;
 
-use tick::{Loop, NODE_SCAN, WATCHDOG};
+use tick::{Loop, WATCHDOG};
+use wake::{Ports, Wake};
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -97,105 +97,23 @@ fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(log) = &args.resume_from {
         lp.resume_from(log)?;
     }
-    let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
-    let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
-    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
-    let g_watch = ws.attach_notification(&watchdog).map_err(transport::err("attach watchdog"))?;
-    watchdog.every(WATCHDOG)?;
-    let mut last_scan = Instant::now();
-    // Tick k is due at started_ns + k·T. A resumed plant (k > 0) goes on from now: its next
-    // tick is one period away, not k periods (which froze the run for as long as it had run).
-    lp.started_ns = transport::now_ns() - lp.k as i64 * lp.period_ns;
-    // --latency-histogram: tick k's publish time, the last tick whose latency is recorded.
-    let mut latency = args.latency_histogram.as_ref().map(|_| formation_ipc::latency::Latency::new());
-    let mut published_ns = transport::now_ns();
-    let mut latency_tick: Option<u64> = None;
-    lp.publish(&measurement, &truth)?;
-    if lp.mode == TimingMode::Realtime {
-        timer.fire_at(lp.started_ns + (lp.k as i64 + 1) * lp.period_ns)?;
-    }
+    let ports = Ports { measurement, truth, record, progress, subs, commands, timer, watchdog };
+    let g_cmd = ws.attach_notification(&ports.commands).map_err(transport::err("attach commands"))?;
+    let g_prog = ws.attach_notification(&ports.progress.listener).map_err(transport::err("attach progress"))?;
+    let g_timer = ws.attach_notification(&ports.timer).map_err(transport::err("attach timer"))?;
+    let g_watch = ws.attach_notification(&ports.watchdog).map_err(transport::err("attach watchdog"))?;
+    ports.watchdog.every(WATCHDOG)?;
+    let mut wake = Wake::start(lp, &ports, &config, args.latency_histogram.as_deref())?;
     let mut failure: Option<anyhow::Error> = None;
-    let result = transport::wait_and_process(&ws, |id| {
-        let mut step = || -> anyhow::Result<()> {
-            // Every wake-up drains every listener and reads every input: iceoryx2 0.10 can lose
-            // a notification under load (seen on formation/commands in long lockstep runs), and
-            // the watchdog then costs one period instead of the run.
-            progress.drain_events()?;
-            progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
-            commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-            let _ = (&g_prog, &g_cmd);
-            if id.has_event_from(&g_watch) {
-                watchdog.ack();
-                // A process restarted while the plant waits (lockstep, held up by a dead
-                // sensor) gets the last measurement and truth within a watchdog period.
-                measurement.update_connections()?;
-                truth.update_connections()?;
-                // Lockstep: only while the plant is held up waiting for a command;
-                // realtime: every NODE_SCAN.
-                let due = match lp.mode {
-                    TimingMode::Lockstep => !lp.done && lp.waiting_since.elapsed() >= WATCHDOG,
-                    TimingMode::Realtime => last_scan.elapsed() >= NODE_SCAN,
-                };
-                if due {
-                    last_scan = Instant::now();
-                    lp.scan_nodes(&config);
-                    if lp.mode == TimingMode::Lockstep {
-                        lp.check_stall();
-                    }
-                }
-            }
-            if lp.done {
-                return Ok(());
-            }
-            lp.poll(&subs)?;
-            if let Some(h) = latency.as_mut() {
-                if lp.have_all() && latency_tick != Some(lp.k) {
-                    h.record_ns(transport::now_ns() - published_ns);
-                    latency_tick = Some(lp.k);
-                }
-            }
-            match lp.mode {
-                TimingMode::Lockstep => {
-                    // Flow control only when a recorder listens (a hand-started plant may
-                    // have none).
-                    let recorder = record.subscribers() > 0;
-                    while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
-                        lp.finish(&record, None, false)?;
-                        if !lp.done {
-                            published_ns = transport::now_ns();
-                            lp.publish(&measurement, &truth)?;
-                        }
-                    }
-                }
-                TimingMode::Realtime => {
-                    if id.has_event_from(&g_timer) {
-                        timer.ack();
-                        let due = lp.started_ns + (lp.k as i64 + 1) * lp.period_ns;
-                        let late = transport::now_ns() - due;
-                        let excused = formation_core::plant::excused(due - published_ns, lp.period_ns);
-                        lp.finish(&record, Some(late), excused)?;
-                        if !lp.done {
-                            published_ns = transport::now_ns();
-                            lp.publish(&measurement, &truth)?;
-                            timer.fire_at(due + lp.period_ns)?;
-                        }
-                    }
-                }
-            }
-            if let (true, Some(path)) = (lp.done, &args.latency_histogram) {
-                if let Some(h) = latency.take() {
-                    h.write(path)?;
-                }
-            }
-            Ok(())
-        };
-        formation_ipc::process::keep_going(step(), &mut failure)
+    transport::wait_and_process(&ws, |id| {
+        let _ = (&g_prog, &g_cmd);
+        let step = wake.on_wake(id.has_event_from(&g_timer), id.has_event_from(&g_watch));
+        formation_ipc::process::keep_going(step, &mut failure)
     })
     .map_err(transport::err("plant loop"))?;
     if let Some(e) = failure {
         return Err(e);
     }
-    let _ = result;
     drop((g_cmd, g_prog, g_timer, g_watch));
     Ok(())
 }
