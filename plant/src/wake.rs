@@ -29,7 +29,7 @@ pub(crate) struct Ports {
 
 /// The wait loop's state besides the tick's: the node scan's clock and `--latency-histogram`.
 pub(crate) struct Wake<'a> {
-    pub(crate) lp: Loop,
+    lp: Loop,
     ports: &'a Ports,
     config: &'a iceoryx2::config::Config,
     last_scan: Instant,

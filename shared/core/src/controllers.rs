@@ -685,10 +685,9 @@ pub struct SoftStart {
     grace: u32,
     /// How much the limits have widened.
     widened: f64,
-    /// Ticks at [`Self::WIDEST`] so far (a full arm only).
+    /// Ticks at [`Self::WIDEST`] so far (a full arm, [`Self::arm`], the one with a grace: its
+    /// widening is capped; [`Self::arm_brief`]'s is not).
     at_widest: u32,
-    /// Armed by [`Self::arm`] (capped widening) rather than [`Self::arm_brief`].
-    full: bool,
     armed: bool,
 }
 
@@ -715,7 +714,7 @@ impl SoftStart {
 
     /// Armed: the next commands change within the limits.
     pub fn arm(&mut self) {
-        *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, at_widest: 0, full: true, armed: true };
+        *self = Self { free: 0, left: None, grace: Self::GRACE, widened: 1.0, at_widest: 0, armed: true };
     }
 
     /// Armed briefly, to spread a held tick's jump (the controller two ticks on from the
@@ -750,7 +749,8 @@ impl SoftStart {
         });
         let widening = *left == 0;
         if widening {
-            if !self.full || self.at_widest >= Self::AT_WIDEST {
+            let full = grace > 0;
+            if !full || self.at_widest >= Self::AT_WIDEST {
                 self.widened *= Self::WIDEN;
             } else if self.widened < Self::WIDEST {
                 self.widened = (self.widened * Self::WIDEN).min(Self::WIDEST);

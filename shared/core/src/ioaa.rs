@@ -718,11 +718,12 @@ pub const TURN_LOOKAHEAD: f64 = 3.0;
 /// `filter` mode: the leader's detour offsets `raw` (m, left positive, at the next ticks)
 /// bounded inside the turns of its plan ([`offset_within_turn`]) so that they are drawn in to
 /// the bound no faster than `approach` (m per tick); out of a turn they widen as its bound
-/// does. `input(i)` is the plan's input i ticks on, for i < `horizon` + N. Clamped tick by tick, the offset followed INSIDE_TURN/κ as κ grew into
-/// a turn, at up to 2.9 m/s sideways against the reference's 0.2 m/s forward: its heading
-/// jumped by 1.4-1.6 rad in one tick (ω_r of 55-170 rad/s), the leader turned on the spot at
-/// its 10 rad/s limit and swung its slots several metres (in 6 of the 9 fields of sweep seed
-/// 62595 where a follower was beyond 3 m). Here the bound is the envelope
+/// does. `input(i)` is the plan's input i ticks on, for i < `horizon` + N. Clamped tick by
+/// tick, the offset followed INSIDE_TURN/κ as κ grew into a turn, at up to 2.9 m/s sideways
+/// against the reference's 0.2 m/s forward: its heading jumped by 1.4-1.6 rad in one tick
+/// (ω_r of 55-170 rad/s), the leader turned on the spot at its 10 rad/s limit and swung its
+/// slots several metres (in 6 of the 9 fields of sweep seed 62595 where a follower was beyond
+/// 3 m). Here the bound is the envelope
 /// E_i = min over j ≥ i of (B_j + approach·(j − i)), which falls by at most `approach` a tick,
 /// computed backward from the horizon in one pass.
 pub fn offsets_within_turns<const N: usize>(

@@ -124,6 +124,13 @@ pub struct EventSummary {
     pub decision: IoaaMode,
 }
 
+impl EventSummary {
+    /// Event `e`, which happened at time `t` (s).
+    pub fn at(t: f64, e: &IoaaEvent) -> Self {
+        Self { t, obstacle: e.obstacle, kind: e.kind, part: e.part, y: e.y, l_d: e.l_d, decision: e.decision }
+    }
+}
+
 /// Corrective control applied (eqs. (21)-(23)).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CorrectiveSummary {
@@ -273,20 +280,7 @@ impl Metrics {
 
     /// Adds IOAA events that happened at time `t`.
     pub fn add_events(&mut self, t: f64, events: &[IoaaEvent]) {
-        self.events.extend(events.iter().map(|e| EventSummary {
-            t,
-            obstacle: e.obstacle,
-            kind: e.kind,
-            part: e.part,
-            y: e.y,
-            l_d: e.l_d,
-            decision: e.decision,
-        }));
-    }
-
-    /// Adds one IOAA event already in summary form (e.g. read back from a flight log).
-    pub fn add_event_summary(&mut self, event: EventSummary) {
-        self.events.push(event);
+        self.events.extend(events.iter().map(|e| EventSummary::at(t, e)));
     }
 
     /// Records corrective control applied at `t`.

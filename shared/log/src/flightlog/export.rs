@@ -4,7 +4,7 @@ use super::format::{CorrectionRecord, EndRecord, FaultRecord, LogHeader, LogReco
 use super::reader::{LogContents, LogDamage};
 use formation_core::ioaa::IoaaEvent;
 use formation_core::model::Command;
-use formation_core::record::{CSV_HEADER, EventSummary, Metrics, Row, Summary, write_row};
+use formation_core::record::{CSV_HEADER, Metrics, Row, Summary, write_row};
 use formation_core::scenario::Scenario;
 use serde::Serialize;
 use std::fs::File;
@@ -40,10 +40,6 @@ fn prepare(contents: &LogContents) -> io::Result<(&LogHeader, Scenario)> {
     Ok((header, scenario))
 }
 
-fn event_summary(e: &IoaaEvent, t: f64) -> EventSummary {
-    EventSummary { t, obstacle: e.obstacle, kind: e.kind, part: e.part, y: e.y, l_d: e.l_d, decision: e.decision }
-}
-
 fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary> {
     let mut metrics = Metrics::new(scenario);
     let mut rows: Vec<Row> = Vec::with_capacity(scenario.followers.len() + 1);
@@ -54,7 +50,7 @@ fn summary_of(contents: &LogContents, scenario: &Scenario) -> io::Result<Summary
                 rows.extend(f.rows.iter().map(Row::from));
                 metrics.add_tick(f.t, &rows);
             }
-            LogRecord::Ioaa(e) => metrics.add_event_summary(event_summary(e, scenario.time(e.tick))),
+            LogRecord::Ioaa(e) => metrics.add_events(scenario.time(e.tick), std::slice::from_ref(e)),
             LogRecord::Correction(c) => {
                 metrics.add_correction(scenario.time(c.tick), Command::new(c.du[0], c.du[1]), &c.lambda);
             }
