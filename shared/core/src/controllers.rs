@@ -471,7 +471,28 @@ struct Recovery {
     route_radius: f64,
     /// The reference heading of the last tick the tracked point moved ([`Self::steady`]).
     heading: Option<f64>,
+    /// ψ, the heading of the formation frame the slot is laid out in at the last tick
+    /// ([`Recovery::frame`]).
+    frame: Option<(f64, f64)>,
 }
+
+/// `filter` mode: how fast (m/s) a slot may swing sideways beyond the plan's turn as the
+/// leader's heading turns ([`Recovery::frame`]). The slots are laid out in the leader's frame,
+/// so a leader that turns 1.2 rad in half a second on a detour swings a slot 6 m behind it by
+/// 7 m in that time, far beyond what its follower can drive: in the eight-follower wedge the
+/// outer followers went 3-9 m off such slots with no obstacle near them. With the frame's turn
+/// bounded, fields with a follower beyond 3 m on 200-field wedge sweeps (`formation sweep
+/// --scenario branch-b1 --wedge 8`) went from 8, 5, 5, 6, 8 to 0, 1, 3, 3, 3 (seeds 4242, 7,
+/// 555, 91, 11; not back at the end 6 to 3), and on thirteen two-follower sweeps from 13 to 7
+/// (not back 2 to 0); the RMS after 5 s fell on every one of them. 0.5 and 2 m/s did no better.
+const FRAME_SWING: f64 = 1.0;
+
+/// How fast (1/s) the formation frame closes its lag behind the leader's heading
+/// ([`Recovery::frame`]). Closed at the bound's rate instead (a pure rate limit), the slot's
+/// speed dropped by [`FRAME_SWING`] in one tick when the lag closed, and the follower braked
+/// and turned at its 10 rad/s limit: 4 fields of a wedge sweep not back at the end against 2.
+/// 1 and 5 /s did no better than 2.
+const FRAME_GAIN: f64 = 2.0;
 
 /// Below this speed (m/s) the tracked point counts as standing still: its heading, the
 /// direction of a step of under 0.1 mm, is kept from before ([`Recovery::steady`]).
@@ -530,7 +551,36 @@ impl Recovery {
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
             route_radius: io.d_s + io.margin,
             heading: None,
+            frame: None,
         }
+    }
+
+    /// The leader poses `l` (k, k+1, k+2) with their headings replaced by the formation
+    /// frame's ψ. ψ turns with the leader's heading θ (its turn over the last tick, fed
+    /// forward) plus [`FRAME_GAIN`] times its lag θ − ψ, at most |`omega_plan`| plus
+    /// [`FRAME_SWING`] / `l_slot` rad/s: the slot point `l_slot` from the leader never swings
+    /// sideways much faster than the plan's own turn carries it, and its speed changes without
+    /// a jump when the lag closes. Until the bound first binds ψ = θ exactly; after it the
+    /// lag closes within a few seconds (to within 10⁻⁹ rad, then exactly). `elapsed`: ticks
+    /// since the last call (more than one after missed ticks).
+    fn frame(&mut self, l: [Pose; 3], omega_plan: f64, l_slot: f64, t: f64, elapsed: u64) -> [Pose; 3] {
+        let cap = omega_plan.abs() + FRAME_SWING / l_slot.max(1e-3);
+        // From ψ with its lag, θ having turned by `dtheta` over `dt` since.
+        let turn = |psi: f64, lag: f64, dtheta: f64, dt: f64, theta: f64| {
+            let rate = (dtheta / dt + FRAME_GAIN * lag).clamp(-cap, cap);
+            let next = psi + rate * dt;
+            if crate::angle::wrap(theta - next).abs() < 1e-9 { theta } else { next }
+        };
+        let wrap = crate::angle::wrap;
+        let psi0 = match self.frame {
+            Some((psi, theta)) => turn(psi, wrap(theta - psi), wrap(l[0].z - theta), t * elapsed.max(1) as f64, l[0].z),
+            None => l[0].z,
+        };
+        self.frame = Some((psi0, l[0].z));
+        let psi1 = turn(psi0, wrap(l[0].z - psi0), wrap(l[1].z - l[0].z), t, l[1].z);
+        let psi2 = turn(psi1, wrap(l[1].z - psi1), wrap(l[2].z - l[1].z), t, l[2].z);
+        let with = |p: &Pose, psi: f64| Pose::new(p.x, p.y, psi);
+        [with(&l[0], psi0), with(&l[1], psi1), with(&l[2], psi2)]
     }
 
     /// The reference through the tracked points, made steady where they stand (nearly) still:
@@ -843,6 +893,7 @@ impl FollowerController {
         if let Some(r) = &mut self.recovery {
             r.guard.reset();
             r.heading = None;
+            r.frame = None;
         }
     }
 
@@ -971,8 +1022,12 @@ impl FollowerController {
             None => leader.u_next,
         };
         self.last_leader_plan = Some(leader.u_next);
-        self.plan_age = 1;
+        let elapsed = std::mem::replace(&mut self.plan_age, 1);
         let l2 = step(&l1, &next, t);
+        let [l0, l1, l2] = match &mut self.recovery {
+            Some(rec) => rec.frame([l0, l1, l2], leader.u_next.y, s0.slot().l, t, elapsed),
+            None => [l0, l1, l2],
+        };
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
         let q = match &mut self.recovery {
             Some(rec) => rec.guard(p, &own, scan, t),
@@ -1216,5 +1271,34 @@ mod tests {
         let q = [Vector2::new(0.0, 0.0), Vector2::new(0.2, 0.0), Vector2::new(0.2, 2.0)];
         assert!((along(&q, 0.6) - Vector2::new(0.2, 0.4)).norm() < 1e-12);
         assert_eq!(along(&q, 10.0), Vector2::new(0.2, 2.0));
+    }
+
+    #[test]
+    fn the_formation_frame_is_the_leader_heading_until_it_swings_too_fast() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let mut rec = Recovery::new(&s);
+        let (l_slot, omega_plan) = (6.0, 0.25);
+        let cap = omega_plan + FRAME_SWING / l_slot;
+        let at = |theta: f64, w: f64| [0.0, 1.0, 2.0].map(|j| Pose::new(j, 0.0, theta + j * w * t));
+        // A leader turning within the bound: ψ is θ, bit for bit, at k, k+1 and k+2.
+        let mut theta = 0.3;
+        for _ in 0..200 {
+            let l = at(theta, 0.3);
+            assert_eq!(rec.frame(l, omega_plan, l_slot, t, 1).map(|p| p.z), l.map(|p| p.z));
+            theta += 0.3 * t;
+        }
+        // It swings 1.2 rad in a tick and then holds: ψ turns at most at the bound, its rate
+        // changes a little a tick (no jump when the lag closes), and it closes on θ.
+        theta += 1.2;
+        let (mut psi, mut rate) = (theta - 1.2, 0.0_f64);
+        for k in 0..600 {
+            let next = rec.frame(at(theta, 0.0), omega_plan, l_slot, t, 1)[0].z;
+            let r = (next - psi) / t;
+            assert!(r.abs() <= cap + 1e-9, "tick {k}: {r} rad/s against {cap}");
+            assert!(k < 2 || (r - rate).abs() <= FRAME_GAIN * cap * t + 1e-9, "tick {k}: {rate} -> {r} rad/s");
+            (psi, rate) = (next, r);
+        }
+        assert!((psi - theta).abs() < 1e-3, "{psi} against {theta}");
     }
 }
