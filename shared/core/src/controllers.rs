@@ -482,7 +482,7 @@ struct Recovery {
 /// 7 m in that time, far beyond what its follower can drive: in the eight-follower wedge the
 /// outer followers went 3-9 m off such slots with no obstacle near them. With the frame's turn
 /// bounded, fields with a follower beyond 3 m on 200-field wedge sweeps (`formation sweep
-/// --scenario branch-b1 --wedge 8`) went from 8, 5, 5, 6, 8 to 0, 1, 3, 3, 3 (seeds 4242, 7,
+/// --scenario branch-b1 --wedge 8`) went from 8, 5, 5, 6, 8 to 0, 1, 3, 4, 3 (seeds 4242, 7,
 /// 555, 91, 11; not back at the end 6 to 3), and on thirteen two-follower sweeps from 13 to 7
 /// (not back 2 to 0); the RMS after 5 s fell on every one of them. 0.5 and 2 m/s did no better.
 const FRAME_SWING: f64 = 1.0;
