@@ -242,3 +242,43 @@ fn top_shows_a_live_run() {
     let o = formation(&["top", "no-such-run"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
+
+/// `[timing] priority`: every process of the chain says whether it got SCHED_FIFO (and the
+/// memory lock) or why not, and the run goes on either way; as root it gets it. Lockstep
+/// ignores it with a warning.
+#[test]
+fn a_realtime_priority_is_taken_or_refused_with_the_reason() {
+    let _x = exclusive();
+    let dir = Scratch::new("priority");
+    for (mode, duration) in [("realtime", "duration=3"), ("lockstep", "duration=1")] {
+        let out = dir.path().join(mode);
+        let mut l = Launch::start(&run_args("paper-part1", mode, &[duration, "timing.priority=10"]), &out);
+        let o = l.wait(Duration::from_secs(120)).clone();
+        assert!(o.status.success(), "{mode}: {}", text(&o));
+        for name in ["plant", "sensor", "leader", "f1", "f2"] {
+            let log = std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap();
+            let said = |s: &str| log.matches(s).count();
+            if mode == "lockstep" {
+                assert_eq!(said("lockstep keeps normal scheduling"), 1, "{name}: {log}");
+                continue;
+            }
+            let (locked, unlocked, refused) = (
+                said("SCHED_FIFO priority 10, memory locked"),
+                said("SCHED_FIFO priority 10, but memory not locked"),
+                said("SCHED_FIFO priority 10 refused ("),
+            );
+            assert_eq!(locked + unlocked + refused, 1, "{name}: {log}");
+            if effective_uid() == Some(0) {
+                assert_eq!(locked, 1, "{name} is root and was refused: {log}");
+            }
+        }
+        assert_clean(&l);
+    }
+}
+
+/// This process's effective user id (the second field of `Uid:` in /proc/self/status).
+fn effective_uid() -> Option<u32> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("Uid:"))?;
+    line.split_whitespace().nth(2)?.parse().ok()
+}

@@ -89,6 +89,10 @@ pub(crate) struct Cli {
     /// Seconds of the `--realtime` run (600 for the 10-minute run) (default: 120; quick: 10).
     #[arg(long, value_name = "S")]
     pub(crate) realtime_seconds: Option<f64>,
+    /// `--realtime` twice, back to back: at normal scheduling, then with `[timing] priority`
+    /// = P (SCHED_FIFO 1-99 and memory locked; needs root, CAP_SYS_NICE or RLIMIT_RTPRIO).
+    #[arg(long, value_name = "P", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub(crate) priority: Option<u8>,
     /// Follower counts of `--scaling`, 1 to 64 (default: 1,2,4,8,16,32,64; quick: 1,4,16,64).
     #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
     pub(crate) followers_list: Option<Vec<usize>>,
@@ -300,7 +304,7 @@ fn bench(cli: &Cli) -> anyhow::Result<()> {
             stalled: f.stalled,
         });
         if !cli.floor_only {
-            let r = real::run(&bin_dir, "paper-part3", real::Mode::Lockstep, duration, n, stall, false)?;
+            let r = real::run(&bin_dir, "paper-part3", real::Mode::Lockstep, duration, n, stall, false, &[])?;
             if r.stalled {
                 println!(
                     "real {n}: STALLED after {} recorded ticks: no process used CPU for {:?}, all blocked (run {})",

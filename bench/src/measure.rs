@@ -42,6 +42,8 @@ pub struct Plan {
     pub repeat: usize,
     /// Seconds of the realtime run.
     pub realtime_s: f64,
+    /// The realtime run again with this SCHED_FIFO priority, right after it.
+    pub priority: Option<u8>,
     /// Follower counts of the scaling runs.
     pub followers: Vec<usize>,
     /// Lockstep ticks of each scaling run.
@@ -108,6 +110,7 @@ pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
         ticks,
         repeat,
         realtime_s,
+        priority: cli.priority,
         followers,
         scaling_ticks,
         scaling_realtime_s,
@@ -228,6 +231,8 @@ struct Results {
     /// loop, floor, uds.
     latency: Option<[Percentiles; 3]>,
     realtime: Option<RealtimeResult>,
+    /// The same run at SCHED_FIFO priority P, right after it.
+    realtime_priority: Option<(u8, RealtimeResult)>,
     scaling: Vec<ScalingRow>,
     micro: Option<(BTreeMap<String, f64>, Option<String>)>,
     /// The two-host run and the all-local loop closure of the same scenario.
@@ -247,8 +252,9 @@ fn real_run(
     duration: f64,
     tag: usize,
     stall: Duration,
+    set: &[String],
 ) -> anyhow::Result<RealOutcome> {
-    let r = real::run(bin_dir, scenario, mode, duration, tag, stall, true)?;
+    let r = real::run(bin_dir, scenario, mode, duration, tag, stall, true, set)?;
     anyhow::ensure!(!r.stalled, "real run {} ({scenario}, {mode:?}) stalled after {} ticks", r.run_id, r.ticks);
     Ok(r)
 }
@@ -310,7 +316,8 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
         for n in 1..=plan.repeat {
             if !cli.floor_only {
                 p.say(&format!("latency {n}/{}: loop (formation run paper-part3, {} ticks)", plan.repeat, plan.ticks));
-                let r = real_run(&bin_dir, "paper-part3", Mode::Lockstep, lockstep_duration(plan.ticks), n, stall)?;
+                let r =
+                    real_run(&bin_dir, "paper-part3", Mode::Lockstep, lockstep_duration(plan.ticks), n, stall, &[])?;
                 p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
                 if let Some(l) = &r.latency {
                     loop_l.merge(l);
@@ -331,24 +338,33 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
     }
 
     if plan.realtime {
-        p.say(&format!("realtime: formation run paper-part3 --mode realtime, {} s", plan.realtime_s));
-        let r = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.realtime_s, 0, stall)?;
-        let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
-        p.say(&format!("  {} ticks, {} deadline misses (run {})", r.ticks, rt.deadline_misses, r.run_id));
-        res.realtime = Some(RealtimeResult {
-            period_error: rt.period_error.percentiles(),
-            wakeup_late: rt.wakeup_late.percentiles(),
-            loop_closure: r.latency.as_ref().map(Latency::percentiles),
-            misses: rt.deadline_misses,
-            ticks: r.ticks,
-            seconds: plan.realtime_s,
-            cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
-        });
+        let priorities = std::iter::once(None).chain(plan.priority.map(Some));
+        for priority in priorities {
+            let set: Vec<String> = priority.iter().map(|p| format!("timing.priority={p}")).collect();
+            let at = priority.map_or("normal scheduling".to_string(), |p| format!("SCHED_FIFO priority {p}"));
+            p.say(&format!("realtime: formation run paper-part3 --mode realtime, {} s, {at}", plan.realtime_s));
+            let r = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.realtime_s, 0, stall, &set)?;
+            let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
+            p.say(&format!("  {} ticks, {} deadline misses (run {})", r.ticks, rt.deadline_misses, r.run_id));
+            let result = RealtimeResult {
+                period_error: rt.period_error.percentiles(),
+                wakeup_late: rt.wakeup_late.percentiles(),
+                loop_closure: r.latency.as_ref().map(Latency::percentiles),
+                misses: rt.deadline_misses,
+                ticks: r.ticks,
+                seconds: plan.realtime_s,
+                cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
+            };
+            match priority {
+                None => res.realtime = Some(result),
+                Some(p) => res.realtime_priority = Some((p, result)),
+            }
+        }
     }
 
     if plan.remote {
         p.say(&format!("remote: paper-part3 realtime {} s all on one host", plan.remote_s));
-        let local = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.remote_s, 8000, stall)?;
+        let local = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.remote_s, 8000, stall, &[])?;
         p.say("remote: the same with f2 on host b (two launchers, Zenoh over quic/127.0.0.1)");
         let r = crate::remote::run(&bin_dir, plan.remote_s, startup)?;
         p.say(&format!("  loop p50 {:.0} µs remote, misses {}", r.remote.p50_us, r.misses));
@@ -365,10 +381,11 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             let f = floor_run(&exe, n, plan.scaling_ticks, startup, stall, &p)?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id));
             p.say(&format!("scaling, {n} followers: real, {} lockstep ticks", plan.scaling_ticks));
-            let l = real_run(&bin_dir, &scenario, Mode::Lockstep, lockstep_duration(plan.scaling_ticks), n, stall)?;
+            let l =
+                real_run(&bin_dir, &scenario, Mode::Lockstep, lockstep_duration(plan.scaling_ticks), n, stall, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", l.ticks, l.wall_s, l.run_id));
             p.say(&format!("scaling, {n} followers: real, realtime {} s", plan.scaling_realtime_s));
-            let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall)?;
+            let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
             let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
             let row = ScalingRow {
@@ -455,18 +472,23 @@ fn to_json(res: &Results, machine: Value, command: &str) -> Value {
             }),
         );
     }
+    let realtime_json = |r: &RealtimeResult| {
+        json!({
+            "seconds": r.seconds, "ticks": r.ticks,
+            "period_error_us": percentiles_json(&r.period_error),
+            "wakeup_late_us": percentiles_json(&r.wakeup_late),
+            "loop": r.loop_closure.as_ref().map(percentiles_json),
+            "deadline_misses": r.misses,
+            "cpu_percent": r.cpu_percent,
+        })
+    };
     if let Some(r) = &res.realtime {
-        out.insert(
-            "realtime".into(),
-            json!({
-                "seconds": r.seconds, "ticks": r.ticks,
-                "period_error_us": percentiles_json(&r.period_error),
-                "wakeup_late_us": percentiles_json(&r.wakeup_late),
-                "loop": r.loop_closure.as_ref().map(percentiles_json),
-                "deadline_misses": r.misses,
-                "cpu_percent": r.cpu_percent,
-            }),
-        );
+        out.insert("realtime".into(), realtime_json(r));
+    }
+    if let Some((p, r)) = &res.realtime_priority {
+        let mut v = realtime_json(r);
+        v["priority"] = json!(p);
+        out.insert("realtime_priority".into(), v);
     }
     if let Some((r, local, seconds)) = &res.remote {
         let ratio = |a: f64, b: Option<f64>| b.filter(|b| *b > 0.0).map(|b| a / b);
@@ -548,10 +570,13 @@ fn markdown(res: &Results, machine: &Value, command: &str) -> String {
         }
         md += "\n";
     }
-    if let Some(r) = &res.realtime {
+    let runs = res.realtime.iter().map(|r| ("normal scheduling".to_string(), r));
+    let fifo =
+        res.realtime_priority.iter().map(|(p, r)| (format!("`timing.priority = {p}` (SCHED_FIFO where permitted)"), r));
+    for (at, r) in runs.chain(fifo) {
         let _ = writeln!(
             md,
-            "Realtime paper-part3, {} s, {} ticks at 100 Hz: {} deadline misses, CPU {:.1} % of one core.\n",
+            "Realtime paper-part3, {} s, {} ticks at 100 Hz, {at}: {} deadline misses, CPU {:.1} % of one core.\n",
             r.seconds, r.ticks, r.misses, r.cpu_percent
         );
         md += PCT_HEAD;

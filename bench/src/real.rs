@@ -245,7 +245,9 @@ impl LatencyBinDir {
 /// Runs the real system once for `duration` simulated seconds on `scenario` (a name or a
 /// file) in `mode`; a run that makes no progress for `stall` is terminated and reported as
 /// stalled. With `latency`, the plant measures the loop-closure latency (see
-/// [`LatencyBinDir`]). Lockstep runs must not miss a command; realtime runs report their misses.
+/// [`LatencyBinDir`]). `set`: more `--set KEY=VALUE` overrides. Lockstep runs must not miss a
+/// command; realtime runs report their misses.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     bin_dir: &Path,
     scenario: &str,
@@ -254,6 +256,7 @@ pub fn run(
     n: usize,
     stall: Duration,
     latency: bool,
+    set: &[String],
 ) -> anyhow::Result<RealOutcome> {
     for b in PROCESS_BINARIES.iter().chain(&["plant"]) {
         let p = bin_dir.join(b);
@@ -270,7 +273,9 @@ pub fn run(
     let args: Vec<String> = ["run", scenario, "--mode", mode.as_str(), "--quiet", "--no-plots", "--set"]
         .iter()
         .map(|s| s.to_string())
-        .chain([format!("duration={duration}"), "--out".to_string(), dir.0.display().to_string()])
+        .chain([format!("duration={duration}")])
+        .chain(set.iter().flat_map(|kv| ["--set".to_string(), kv.clone()]))
+        .chain(["--out".to_string(), dir.0.display().to_string()])
         .collect();
     let cpu0 = procs::reaped_children_cpu_s()?;
     let t0 = Instant::now();

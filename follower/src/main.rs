@@ -58,6 +58,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .into());
     }
     let name = formation_core::scenario::robot_name(args.slot);
+    formation_ipc::process::realtime_scheduling(&name, &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, &name)?;
     // One wake-up a tick, on the leader's state: the leader's state of tick k is published after

@@ -41,6 +41,7 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let scenario = args.run.scenario()?;
+    formation_ipc::process::realtime_scheduling("leader", &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "leader")?;
     // One wake-up a tick, on the scan: the plant publishes the measurement of tick k before the

@@ -62,6 +62,7 @@ impl Step for Sensor {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let scenario = args.run.scenario()?;
+    formation_ipc::process::realtime_scheduling("obstacle-sensor", &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "sensor")?;
     let (truth, wakes) = harness::trigger(&node, &Topic::Truth, Truth::ZERO)?;

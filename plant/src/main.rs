@@ -56,6 +56,7 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> anyhow::Result<()> {
     let scenario = args.run.scenario()?;
+    formation_ipc::process::realtime_scheduling("plant", &scenario);
     anyhow::ensure!(scenario.followers.len() < MAX_ROBOTS, "too many robots");
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "plant")?;

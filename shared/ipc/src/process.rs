@@ -97,3 +97,60 @@ pub fn proc_cpu_seconds(pid: u32) -> Option<f64> {
     let line = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     parse_cpu_ticks(&line).map(|t| t as f64 / clock_ticks())
 }
+
+/// `[timing] priority` (realtime runs): puts this process on SCHED_FIFO at that priority and
+/// locks its memory (`mlockall`, current and future pages, so no page fault or swap-in lands
+/// on a tick), as control engineers run a real-time loop. Where the system does not permit it
+/// (no CAP_SYS_NICE or RLIMIT_RTPRIO; a memory-lock limit) it warns with the reason and goes
+/// on with what it got: normal scheduling, or SCHED_FIFO without the lock. Lockstep runs
+/// ignore it: their chain runs flat out, and on SCHED_FIFO it would starve everything else on
+/// the machine. Call it before the process starts threads (the policy is the calling
+/// thread's, inherited by later ones).
+pub fn realtime_scheduling(name: &str, scenario: &Scenario) {
+    use formation_core::scenario::TimingMode;
+    let Some(priority) = scenario.timing.priority else { return };
+    if scenario.timing.mode != TimingMode::Realtime {
+        tracing::warn!(
+            "{name}: timing.priority = {priority} applies to realtime runs; lockstep keeps normal scheduling"
+        );
+        return;
+    }
+    if let Err(e) = set_fifo(priority) {
+        tracing::warn!(
+            "{name}: SCHED_FIFO priority {priority} refused ({e}: it needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of {priority}); running at normal scheduling"
+        );
+        return;
+    }
+    match lock_memory() {
+        Ok(()) => tracing::info!("{name}: SCHED_FIFO priority {priority}, memory locked"),
+        Err(e) => tracing::warn!(
+            "{name}: SCHED_FIFO priority {priority}, but memory not locked ({e}: raise `ulimit -l` or grant CAP_IPC_LOCK)"
+        ),
+    }
+}
+
+/// This thread back on normal scheduling (SCHED_OTHER), for a helper thread of a process on
+/// SCHED_FIFO ([`realtime_scheduling`]); nothing changes for one already there.
+#[allow(unsafe_code)]
+pub fn normal_scheduling() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a plain system call on the calling thread (pid 0) with an initialised argument.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+}
+
+/// This thread on SCHED_FIFO at `priority` (1-99).
+#[allow(unsafe_code)]
+fn set_fifo(priority: u8) -> std::io::Result<()> {
+    let param = libc::sched_param { sched_priority: i32::from(priority) };
+    // SAFETY: a plain system call on the calling thread (pid 0) with an initialised argument.
+    let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if r == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+}
+
+/// Every page of this process locked in memory, those mapped later too.
+#[allow(unsafe_code)]
+fn lock_memory() -> std::io::Result<()> {
+    // SAFETY: a plain system call with the documented flags; it touches no Rust memory.
+    let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if r == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+}

@@ -242,6 +242,11 @@ pub struct Timing {
     /// The timing mode of `formation run`.
     #[serde(default)]
     pub mode: TimingMode,
+    /// Realtime runs: the SCHED_FIFO priority (1-99) of the plant, sensor, leader and
+    /// followers, with their memory locked; normal scheduling when absent. Ignored in
+    /// lockstep, where the chain runs flat out and would starve the rest of the machine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priority: Option<u8>,
 }
 
 /// How the processes are clocked (SPEC §8).
@@ -751,6 +756,21 @@ mod tests {
         assert!(e.contains("duration") && e.contains("long"), "{e}");
         let e = err_of(&base(), &["followers[1].l=\"far\""]);
         assert!(e.contains("followers[1].l") && e.contains("far"), "{e}");
+    }
+
+    #[test]
+    fn a_realtime_priority_is_a_sched_fifo_one() {
+        let ok =
+            Scenario::from_toml(&base(), "bad.toml", &["timing.priority=50".into()]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(ok.timing.priority, Some(50));
+        let back = Scenario::from_toml(&ok.to_toml(), "round-trip", &[]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back.timing.priority, Some(50));
+        for bad in ["0", "100"] {
+            let e = err_of(&base(), &[&format!("timing.priority={bad}")]);
+            assert!(e.contains(&format!("timing.priority = {bad}")) && e.contains("1 to 99"), "{e}");
+        }
+        let e = err_of(&base(), &["timing.priority=300"]);
+        assert!(e.contains("timing.priority"), "{e}");
     }
 
     #[test]

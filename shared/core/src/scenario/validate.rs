@@ -88,6 +88,9 @@ impl Scenario {
                 return Err(format!("leader.switch.constraint = {name}: {e}"));
             }
         }
+        if let Some(p) = self.timing.priority.filter(|p| !(1..=99).contains(p)) {
+            return Err(format!("timing.priority = {p}: a SCHED_FIFO priority is 1 to 99"));
+        }
         if self.followers.is_empty() {
             return Err("followers = []: at least one follower is needed".into());
         }
