@@ -13,8 +13,9 @@ use std::time::{Duration, Instant};
 pub(crate) const LOCKSTEP_STALL: Duration = Duration::from_secs(1);
 /// How often the plant's watchdog wakes.
 pub(crate) const WATCHDOG: Duration = Duration::from_millis(20);
-/// Realtime: how often the plant looks for dead processes (a node scan costs about a
-/// millisecond; missed deadlines find a dead robot sooner).
+/// Realtime: how often the plant looks for dead processes, on a thread of its own
+/// ([`formation_ipc::transport::DeadNodeScan`]: a node scan costs 1-3 ms; missed deadlines
+/// find a dead robot sooner).
 pub(crate) const NODE_SCAN: Duration = Duration::from_millis(200);
 
 /// The plant's state between wake-ups: the robots, their commands and how punctual they are,
@@ -158,9 +159,14 @@ impl Loop {
     /// Dead processes among the robots (their nodes are cleaned up on the way).
     pub(crate) fn scan_nodes(&mut self, config: &iceoryx2::config::Config) {
         for name in transport::reap_dead_nodes(config) {
-            if let Some(r) = self.names.iter().position(|n| *n == name) {
-                self.lose(r, "process died");
-            }
+            self.dead(&name);
+        }
+    }
+
+    /// The process of node `name` died: if it is a robot's, that robot is lost.
+    pub(crate) fn dead(&mut self, name: &str) {
+        if let Some(r) = self.names.iter().position(|n| n == name) {
+            self.lose(r, "process died");
         }
     }
 

@@ -9,7 +9,6 @@ use formation_ipc::transport::{self, Inlet, Ipc, Outlet, Timer};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use std::path::Path;
-use std::time::Instant;
 
 /// The plant's ports and timers.
 pub(crate) struct Ports {
@@ -27,12 +26,13 @@ pub(crate) struct Ports {
     pub(crate) watchdog: Timer,
 }
 
-/// The wait loop's state besides the tick's: the node scan's clock and `--latency-histogram`.
+/// The wait loop's state besides the tick's: the node scan and `--latency-histogram`.
 pub(crate) struct Wake<'a> {
     lp: Loop,
     ports: &'a Ports,
     config: &'a iceoryx2::config::Config,
-    last_scan: Instant,
+    /// Realtime: the dead-node scan, on a thread of its own so it never delays a tick.
+    scan: Option<transport::DeadNodeScan>,
     /// Tick k's publish time, the histogram and the last tick whose latency is recorded.
     published_ns: i64,
     latency: Option<Latency>,
@@ -48,7 +48,10 @@ impl<'a> Wake<'a> {
         config: &'a iceoryx2::config::Config,
         latency_path: Option<&'a Path>,
     ) -> anyhow::Result<Self> {
-        let last_scan = Instant::now();
+        let scan = match lp.mode {
+            TimingMode::Realtime => Some(transport::DeadNodeScan::start(config, NODE_SCAN)?),
+            TimingMode::Lockstep => None,
+        };
         // Tick k is due at started_ns + k·T. A resumed plant (k > 0) goes on from now: its next
         // tick is one period away, not k periods (which froze the run for as long as it had run).
         lp.started_ns = transport::now_ns() - lp.k as i64 * lp.period_ns;
@@ -58,7 +61,7 @@ impl<'a> Wake<'a> {
         if lp.mode == TimingMode::Realtime {
             ports.timer.fire_at(lp.started_ns + (lp.k as i64 + 1) * lp.period_ns)?;
         }
-        Ok(Self { lp, ports, config, last_scan, published_ns, latency, latency_path, latency_tick: None })
+        Ok(Self { lp, ports, config, scan, published_ns, latency, latency_path, latency_tick: None })
     }
 
     /// One wake-up; `timer` and `watchdog`: whether they fired.
@@ -104,18 +107,16 @@ impl<'a> Wake<'a> {
         // sensor) gets the last measurement and truth within a watchdog period.
         p.measurement.update_connections()?;
         p.truth.update_connections()?;
-        // Lockstep: only while the plant is held up waiting for a command;
-        // realtime: every NODE_SCAN.
-        let due = match self.lp.mode {
-            TimingMode::Lockstep => !self.lp.done && self.lp.waiting_since.elapsed() >= WATCHDOG,
-            TimingMode::Realtime => self.last_scan.elapsed() >= NODE_SCAN,
-        };
-        if due {
-            self.last_scan = Instant::now();
+        // Realtime: what the scan's thread found (every NODE_SCAN); lockstep: a scan here, only
+        // while the plant is held up waiting for a command.
+        if let Some(scan) = &self.scan {
+            let lp = &mut self.lp;
+            scan.found(|name| lp.dead(name));
+            return Ok(());
+        }
+        if !self.lp.done && self.lp.waiting_since.elapsed() >= WATCHDOG {
             self.lp.scan_nodes(self.config);
-            if self.lp.mode == TimingMode::Lockstep {
-                self.lp.check_stall();
-            }
+            self.lp.check_stall();
         }
         Ok(())
     }

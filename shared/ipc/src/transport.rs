@@ -672,6 +672,53 @@ pub fn reap_dead_nodes(config: &Config) -> Vec<String> {
     dead
 }
 
+/// [`reap_dead_nodes`] every `every` on a thread of its own, at normal scheduling, for a loop
+/// that must not miss a deadline: the scan walks the run's node directory and took 1-3 ms on
+/// this machine. Run on the realtime plant's own thread every 200 ms it made one tick in 40
+/// late by that much (`formation run paper-part3 --mode realtime --set duration=30`: tick period
+/// error p99 3.8 ms, against 0.58 ms with the scan every 20 s).
+#[derive(Debug)]
+pub struct DeadNodeScan {
+    found: std::sync::mpsc::Receiver<Vec<String>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Drop for DeadNodeScan {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+impl DeadNodeScan {
+    /// Starts the scanning thread; it ends at its next scan after this is dropped.
+    pub fn start(config: &Config, every: std::time::Duration) -> Result<Self, TransportError> {
+        let (tx, found) = std::sync::mpsc::channel();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (config, stopped) = (config.clone(), stop.clone());
+        std::thread::Builder::new()
+            .name("node-scan".into())
+            .spawn(move || {
+                crate::process::normal_scheduling();
+                while !stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::thread::sleep(every);
+                    let dead = reap_dead_nodes(&config);
+                    if !dead.is_empty() && tx.send(dead).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| TransportError::Iceoryx { what: "start the node scan".into(), detail: e.to_string() })?;
+        Ok(Self { found, stop })
+    }
+
+    /// Calls `f` with the name of every dead node found since the last call.
+    pub fn found(&self, mut f: impl FnMut(&str)) {
+        for names in self.found.try_iter() {
+            names.iter().for_each(|n| f(n));
+        }
+    }
+}
+
 /// `WaitSet::wait_and_process` that tells a real SIGINT from a stop and continue.
 ///
 /// iceoryx2 0.10 maps every EINTR of its epoll wait to
