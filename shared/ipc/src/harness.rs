@@ -10,6 +10,7 @@
 //! notification (SPEC §9) to one such wait. The first error ends the loop and is returned;
 //! SIGTERM or SIGINT end it with `Ok`.
 
+use crate::messages::CopyUsed;
 use crate::process::keep_going;
 use crate::transport::{self, Inlet, Ipc, Reader, Timer, Topic, TransportError};
 use iceoryx2::node::Node;
@@ -26,7 +27,7 @@ pub struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
     have: bool,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Latest<T> {
+impl<T: Debug + ZeroCopySend + CopyUsed + 'static> Latest<T> {
     /// Reads `topic` (never woken by it); `zero` fills the buffer until a sample comes.
     pub fn open(node: &Node<Ipc>, topic: &Topic, zero: T) -> Result<Self, TransportError> {
         Ok(Self::from_reader(Reader::open(node, topic)?, zero))
@@ -52,7 +53,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Latest<T> {
 
 /// The input whose event wakes the process: its latest value (for the step) and its listener
 /// (for [`run`]). `zero` fills the buffer until a sample comes.
-pub fn trigger<T: Debug + ZeroCopySend + Copy + 'static>(
+pub fn trigger<T: Debug + ZeroCopySend + CopyUsed + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
     zero: T,

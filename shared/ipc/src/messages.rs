@@ -17,6 +17,80 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Leader plus followers.
 pub const MAX_ROBOTS: usize = MAX_FOLLOWERS + 1;
 
+/// Copying a payload out of shared memory: only the rows in use. The arrays are sized for
+/// [`MAX_ROBOTS`] (and [`MAX_OBSTACLES`]), so a whole copy of a scan is 133 kB whatever the
+/// run; a follower of a 2-follower run copies 3 rows of it. Rows past the count in `into` keep
+/// what they held (nothing reads them: every reader goes by the count, which a run never
+/// changes). The default copies the whole value.
+pub trait CopyUsed: Copy {
+    /// Copies the rows of `self` in use into `into`.
+    fn copy_used(&self, into: &mut Self) {
+        *into = *self;
+    }
+}
+
+// Each copy names every field (no `..`), so a field added to a payload is a compile error here
+// until it is copied.
+
+impl CopyUsed for Measurement {
+    fn copy_used(&self, into: &mut Self) {
+        let Measurement { tick, robots, reserved, z, lost, applied } = self;
+        let n = (*robots as usize).min(MAX_ROBOTS);
+        (into.tick, into.robots, into.reserved) = (*tick, *robots, *reserved);
+        into.z[..n].copy_from_slice(&z[..n]);
+        into.lost[..n].copy_from_slice(&lost[..n]);
+        into.applied[..n].copy_from_slice(&applied[..n]);
+    }
+}
+
+impl CopyUsed for Truth {
+    fn copy_used(&self, into: &mut Self) {
+        let Truth { tick, robots, reserved, s } = self;
+        let n = (*robots as usize).min(MAX_ROBOTS);
+        (into.tick, into.robots, into.reserved) = (*tick, *robots, *reserved);
+        into.s[..n].copy_from_slice(&s[..n]);
+    }
+}
+
+impl CopyUsed for Scan {
+    fn copy_used(&self, into: &mut Self) {
+        let Scan { tick, robots, counts, readings } = self;
+        let n = (*robots as usize).min(MAX_ROBOTS);
+        (into.tick, into.robots) = (*tick, *robots);
+        into.counts[..n].copy_from_slice(&counts[..n]);
+        for (to, (from, &c)) in into.readings[..n].iter_mut().zip(readings[..n].iter().zip(&counts[..n])) {
+            let c = (c as usize).min(MAX_OBSTACLES);
+            to[..c].copy_from_slice(&from[..c]);
+        }
+    }
+}
+
+impl CopyUsed for LeaderState {
+    fn copy_used(&self, into: &mut Self) {
+        let LeaderState { tick, followers, mode, gain_fallback, reserved, z, estimate, u, u_next, reference, slots } =
+            self;
+        let n = (*followers as usize).min(MAX_FOLLOWERS);
+        (into.tick, into.followers, into.mode, into.gain_fallback, into.reserved) =
+            (*tick, *followers, *mode, *gain_fallback, *reserved);
+        (into.z, into.estimate, into.u, into.u_next, into.reference) = (*z, *estimate, *u, *u_next, *reference);
+        into.slots[..n].copy_from_slice(&slots[..n]);
+    }
+}
+
+impl CopyUsed for Record {
+    fn copy_used(&self, into: &mut Self) {
+        let Record { tick, robots, flags, period_error_ns, status, rows } = self;
+        let n = (*robots as usize).min(MAX_ROBOTS);
+        (into.tick, into.robots, into.flags, into.period_error_ns) = (*tick, *robots, *flags, *period_error_ns);
+        into.status[..n].copy_from_slice(&status[..n]);
+        into.rows[..n].copy_from_slice(&rows[..n]);
+    }
+}
+
+impl CopyUsed for LeaderEvents {}
+impl CopyUsed for CommandWire {}
+impl CopyUsed for Progress {}
+
 /// plant → robots: each robot's measurement Q_k (row 0 the leader, then f1, f2, …).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
@@ -459,4 +533,62 @@ impl Record {
         status: [0; MAX_ROBOTS],
         rows: [RecordRow { truth: [0.0; 3], command: CommandWire::zero(0) }; MAX_ROBOTS],
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_copy_of_the_rows_in_use_equals_the_payload_in_them() {
+        let mut scan = Scan::ZERO;
+        scan.tick = 7;
+        scan.robots = 3;
+        scan.counts[..3].copy_from_slice(&[0, 2, 1]);
+        for (i, row) in scan.readings.iter_mut().enumerate() {
+            for (j, r) in row.iter_mut().enumerate() {
+                *r = Reading { id: j as u32, reserved: 0, rel: [i as f64, j as f64, 1.0] };
+            }
+        }
+        let mut into = Scan::ZERO;
+        scan.copy_used(&mut into);
+        assert_eq!((into.tick, into.robots, &into.counts[..3]), (7, 3, &[0, 2, 1][..]));
+        for i in 0..3 {
+            let c = scan.counts[i] as usize;
+            assert_eq!(
+                into.readings[i][..c].iter().map(|r| r.rel).collect::<Vec<_>>(),
+                scan.readings[i][..c].iter().map(|r| r.rel).collect::<Vec<_>>()
+            );
+        }
+        // What is not in use is not copied.
+        assert_eq!(into.readings[0][0].rel, [0.0; 3]);
+        assert_eq!(into.readings[3][0].rel, [0.0; 3]);
+
+        let mut m = Measurement::ZERO;
+        (m.tick, m.robots) = (9, 2);
+        m.z[1] = [1.0, 2.0, 3.0];
+        m.lost[1] = 1;
+        m.applied[1] = [0.5, 0.1];
+        m.z[2] = [5.0; 3];
+        let mut into = Measurement::ZERO;
+        m.copy_used(&mut into);
+        assert_eq!(
+            (into.tick, into.robots, into.z[1], into.lost[1], into.applied[1]),
+            (9, 2, [1.0, 2.0, 3.0], 1, [0.5, 0.1])
+        );
+        assert_eq!(into.z[2], [0.0; 3]);
+
+        let mut l = LeaderState::ZERO;
+        (l.tick, l.followers, l.mode) = (4, 1, 3);
+        l.u_next = [1.0, 0.2];
+        l.slots[0].l = 1.5;
+        l.slots[1].l = 9.0;
+        let mut into = LeaderState::ZERO;
+        l.copy_used(&mut into);
+        assert_eq!(
+            (into.tick, into.followers, into.mode, into.u_next, into.slots[0]),
+            (4, 1, 3, [1.0, 0.2], l.slots[0])
+        );
+        assert_eq!(into.slots[1].l, 0.0);
+    }
 }

@@ -27,7 +27,7 @@
 //! [`Record`]: crate::messages::Record
 //! [`Progress`]: crate::messages::Progress
 
-use crate::messages::MAX_ROBOTS;
+use crate::messages::{CopyUsed, MAX_ROBOTS};
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::publisher::Publisher;
@@ -413,14 +413,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
         Ok(())
     }
 
-    /// Copies the newest waiting sample into `into`, if any; returns whether one came.
-    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
-        let mut got = false;
-        self.for_each(|p| {
-            *into = *p;
-            got = true;
-        })?;
-        Ok(got)
+    /// Copies the newest waiting sample into `into` (its rows in use: [`CopyUsed`]), if any;
+    /// returns whether one came. Older waiting samples are released uncopied.
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError>
+    where
+        T: CopyUsed,
+    {
+        let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
+        let mut newest = None;
+        while let Some(s) = self.subscriber.receive().map_err(fail)? {
+            newest = Some(s);
+        }
+        if let Some(s) = &newest {
+            s.payload().copy_used(into);
+        }
+        Ok(newest.is_some())
     }
 }
 
@@ -462,7 +469,10 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     }
 
     /// Copies the newest waiting sample into `into`, if any; returns whether one came.
-    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError>
+    where
+        T: CopyUsed,
+    {
         self.reader.latest(into)
     }
 }
