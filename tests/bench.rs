@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 #[test]
 fn too_many_or_no_followers_is_an_error_before_anything_starts() {
     let _x = exclusive();
-    for (list, bad) in [("1,65", "65 followers"), ("0", "0 followers"), ("2,x", "invalid")] {
+    for (list, bad) in [("1,129", "129 followers"), ("0", "0 followers"), ("2,x", "invalid")] {
         let t0 = Instant::now();
         let o = formation(&["bench", "--scaling", "--followers-list", list]);
         assert!(!o.status.success(), "{}", text(&o));

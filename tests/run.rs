@@ -97,6 +97,37 @@ fn realtime_run_has_every_robot_at_every_tick_and_converges() {
     assert_clean(&l);
 }
 
+/// Issue 15's check at scale: 64 followers (68 processes) in realtime for a few seconds; every
+/// follower has a row at every tick. Deadline misses are printed, not asserted (CI machines are
+/// loaded, and this is a debug build).
+#[test]
+fn sixty_four_followers_in_realtime_have_every_tick() {
+    const N: usize = 64;
+    let _x = exclusive();
+    let dir = Scratch::new("wedge64");
+    let scenario = dir.path().join("wedge64.toml");
+    std::fs::write(&scenario, formation_core::scenario::wedge("paper-part1", N, std::f64::consts::FRAC_PI_2)).unwrap();
+    let out = dir.path().join("run");
+    let mut l = Launch::start(&run_args(scenario.to_str().unwrap(), "realtime", &["duration=3"]), &out);
+    let o = l.wait(Duration::from_secs(180)).clone();
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), (N + 1) * 301);
+    let names: Vec<String> = (0..=N).map(formation_core::scenario::robot_name).collect();
+    for (k, tick) in rows.chunks(N + 1).enumerate() {
+        assert!(tick.iter().zip(&names).all(|(r, n)| r[1] == n), "tick {k}: the robots are not leader, f1 … f{N}");
+        assert!(tick.iter().all(|r| r[0] == tick[0][0]), "tick {k}");
+    }
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["timing"]["ticks"], 301);
+    let misses: u64 = summary["timing"]["deadline_misses"]
+        .as_object()
+        .map_or(0, |m| m.values().filter_map(serde_json::Value::as_u64).sum());
+    eprintln!("64 followers in realtime, 3 s: {misses} deadline misses of {} commands", (N as u64 + 1) * 301);
+    assert_clean(&l);
+}
+
 #[test]
 fn two_runs_at_once_each_equal_their_own_sim() {
     let _x = exclusive();

@@ -93,7 +93,7 @@ pub(crate) struct Cli {
     /// = P (SCHED_FIFO 1-99 and memory locked; needs root, CAP_SYS_NICE or RLIMIT_RTPRIO).
     #[arg(long, value_name = "P", value_parser = clap::value_parser!(u8).range(1..=99))]
     pub(crate) priority: Option<u8>,
-    /// Follower counts of `--scaling`, 1 to 64 (default: 1,2,4,8,16,32,64; quick: 1,4,16,64).
+    /// Follower counts of `--scaling`, 1 to 128 (default: 1,2,4,8,16,32,64,128; quick: 1,4,16,64).
     #[arg(long, value_delimiter = ',', value_name = "N,N,...")]
     pub(crate) followers_list: Option<Vec<usize>>,
     /// Lockstep ticks of each scaling run (default: 3000; quick: 500).
@@ -117,7 +117,7 @@ pub(crate) struct Cli {
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     pub(crate) stall: f64,
     /// Write the results as JSON to FILE (keys `loop`, `floor`, `uds`, `realtime`, `scaling`,
-    /// `micro`, `machine`).
+    /// `wake_floor_us`, `micro`, `machine`).
     #[arg(long, value_name = "FILE")]
     pub(crate) json: Option<PathBuf>,
     /// Write the tables as Markdown to FILE.

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// Most followers `--scaling` takes (the services are sized for `MAX_ROBOTS` robots).
-pub const MAX_FOLLOWERS: usize = 64;
+pub const MAX_FOLLOWERS: usize = formation_core::scenario::MAX_FOLLOWERS;
 
 /// Longest realtime run the options take (s).
 const MAX_REALTIME_S: f64 = 3600.0;
@@ -73,8 +73,10 @@ pub fn plan(cli: &Cli) -> anyhow::Result<Plan> {
     let scaling_ticks = cli.scaling_ticks.unwrap_or(if q { 500 } else { 3000 });
     let scaling_realtime_s =
         seconds("--scaling-realtime-seconds", cli.scaling_realtime_seconds.unwrap_or(if q { 5.0 } else { 10.0 }))?;
-    let mut followers =
-        cli.followers_list.clone().unwrap_or_else(|| if q { vec![1, 4, 16, 64] } else { vec![1, 2, 4, 8, 16, 32, 64] });
+    let mut followers = cli
+        .followers_list
+        .clone()
+        .unwrap_or_else(|| if q { vec![1, 4, 16, 64] } else { vec![1, 2, 4, 8, 16, 32, 64, 128] });
     anyhow::ensure!(ticks >= 1, "--ticks must be at least 1");
     anyhow::ensure!(scaling_ticks >= 1, "--scaling-ticks must be at least 1");
     anyhow::ensure!(repeat >= 1, "--repeat must be at least 1");
@@ -191,6 +193,13 @@ pub struct ScalingRow {
     pub floor_ticks_per_s: f64,
     /// The floor's loop-closure p99 (µs).
     pub floor_loop_p99_us: Option<f64>,
+    /// Lockstep ticks per second of the Unix-socket baseline with N followers (the same chain,
+    /// each payload bincode-encoded and copied to every reader).
+    #[serde(default)]
+    pub uds_ticks_per_s: Option<f64>,
+    /// The baseline's loop-closure p99 (µs).
+    #[serde(default)]
+    pub uds_loop_p99_us: Option<f64>,
     /// Deadline misses of the realtime run (summed over the robots).
     pub realtime_misses: u64,
     /// Ticks of the realtime run.
@@ -201,6 +210,15 @@ pub struct ScalingRow {
     pub realtime_loop_p99_us: Option<f64>,
     /// CPU of the realtime run's process tree over its wall time (%, 100 = one core).
     pub cpu_percent: f64,
+    /// The realtime run's steady CPU (start-up and teardown left out; %, 100 = one core).
+    #[serde(default)]
+    pub steady_cpu_percent: Option<f64>,
+    /// The realtime run's steady whole-tree CPU per follower per tick (µs).
+    #[serde(default)]
+    pub cpu_us_per_follower_tick: Option<f64>,
+    /// The realtime run's steady CPU of one follower process per tick (µs).
+    #[serde(default)]
+    pub follower_cpu_us_per_tick: Option<f64>,
     /// Largest VmRSS sum of the realtime run's processes in one sample (MB).
     pub rss_mb_total: f64,
     /// That over the processes (MB).
@@ -234,9 +252,34 @@ struct Results {
     /// The same run at SCHED_FIFO priority P, right after it.
     realtime_priority: Option<(u8, RealtimeResult)>,
     scaling: Vec<ScalingRow>,
+    /// CPU of one wake-up from a 10 ms sleep on this machine (µs, p50 of 5 rounds).
+    wake_floor_us: Option<f64>,
     micro: Option<(BTreeMap<String, f64>, Option<String>)>,
     /// The two-host run and the all-local loop closure of the same scenario.
     remote: Option<(crate::remote::RemoteOutcome, Option<Percentiles>, f64)>,
+}
+
+/// The CPU one wake-up costs on this machine: a thread that does nothing but sleep 10 ms,
+/// [`WAKES`] times, timed from its own `/proc/thread-self/schedstat` (ns of CPU, not jiffies).
+/// The least a process woken once per tick can cost per tick; on a VM it includes the exit
+/// from the idle halt and the cold caches after 10 ms away. Median of 5 rounds, in µs.
+fn wake_floor_us() -> anyhow::Result<f64> {
+    const WAKES: u32 = 100;
+    let cpu_ns = || -> anyhow::Result<u64> {
+        let t =
+            std::fs::read_to_string("/proc/thread-self/schedstat").context("reading /proc/thread-self/schedstat")?;
+        t.split_whitespace().next().and_then(|v| v.parse().ok()).context("parsing /proc/thread-self/schedstat")
+    };
+    let mut rounds = Vec::new();
+    for _ in 0..5 {
+        let a = cpu_ns()?;
+        for _ in 0..WAKES {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        rounds.push((cpu_ns()? - a) as f64 / f64::from(WAKES) / 1e3);
+    }
+    rounds.sort_by(f64::total_cmp);
+    Ok(rounds[2])
 }
 
 fn cpu_sum(c: &[(String, f64)]) -> f64 {
@@ -372,6 +415,10 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
     }
 
     if plan.scaling {
+        p.say("scaling: the CPU of one wake-up on this machine (a thread sleeping 10 ms, 5 × 100 times)");
+        let floor = wake_floor_us()?;
+        p.say(&format!("  {floor:.1} µs"));
+        res.wake_floor_us = Some(floor);
         let dir = std::env::temp_dir();
         for &n in &plan.followers {
             let path = TempPath(dir.join(format!("formation-bench-{}-wedge{n}.toml", std::process::id())));
@@ -384,10 +431,15 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             let l =
                 real_run(&bin_dir, &scenario, Mode::Lockstep, lockstep_duration(plan.scaling_ticks), n, stall, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", l.ticks, l.wall_s, l.run_id));
+            p.say(&format!("scaling, {n} followers: uds, {} lockstep ticks", plan.scaling_ticks));
+            let u = uds::run(&exe, n, plan.scaling_ticks, n, stall)?;
+            p.say(&format!("  {} ticks in {:.3} s", u.ticks, u.wall_s));
             p.say(&format!("scaling, {n} followers: real, realtime {} s", plan.scaling_realtime_s));
             let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
             let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
+            // Follower-ticks in `secs` of the realtime run.
+            let follower_ticks = |secs: f64| secs / base.period * n as f64;
             let row = ScalingRow {
                 followers: n,
                 processes: r.processes,
@@ -397,11 +449,16 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
                 lockstep_cpu_percent: cpu_sum(&l.cpu) / l.wall_s * 100.0,
                 floor_ticks_per_s: f.ticks as f64 / f.wall_s,
                 floor_loop_p99_us: f.latency.as_ref().map(|h| h.percentiles().p99_us),
+                uds_ticks_per_s: Some(u.ticks as f64 / u.wall_s),
+                uds_loop_p99_us: Some(u.latency.percentiles().p99_us),
                 realtime_misses: rt.deadline_misses,
                 realtime_ticks: r.ticks,
                 realtime_period_error_p99_us: rt.period_error.percentiles().p99_us,
                 realtime_loop_p99_us: r.latency.as_ref().map(|h| h.percentiles().p99_us),
                 cpu_percent: cpu_sum(&r.cpu) / r.wall_s * 100.0,
+                steady_cpu_percent: r.steady.map(|s| s.tree_s / s.seconds * 100.0),
+                cpu_us_per_follower_tick: r.steady.map(|s| s.tree_s / follower_ticks(s.seconds) * 1e6),
+                follower_cpu_us_per_tick: r.steady.map(|s| s.followers_s / follower_ticks(s.seconds) * 1e6),
                 rss_mb_total: r.rss_kb_total as f64 / 1024.0,
                 rss_mb_per_process: r.rss_kb_total as f64 / 1024.0 / r.processes.max(1) as f64,
                 shm_mb: r.shm_bytes as f64 / (1024.0 * 1024.0),
@@ -509,6 +566,9 @@ fn to_json(res: &Results, machine: Value, command: &str) -> Value {
     if !res.scaling.is_empty() {
         out.insert("scaling".into(), serde_json::to_value(&res.scaling).unwrap_or(Value::Null));
     }
+    if let Some(w) = res.wake_floor_us {
+        out.insert("wake_floor_us".into(), json!(w));
+    }
     if let Some((m, why)) = &res.micro {
         out.insert("micro".into(), json!(m));
         if let Some(why) = why {
@@ -520,6 +580,10 @@ fn to_json(res: &Results, machine: Value, command: &str) -> Value {
 
 fn opt(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |v| format!("{v:.0}"))
+}
+
+fn opt1(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{v:.1}"))
 }
 
 fn pct_row(md: &mut String, name: &str, p: &Percentiles) {
@@ -603,25 +667,37 @@ fn markdown(res: &Results, machine: &Value, command: &str) -> String {
     }
     if !res.scaling.is_empty() {
         md += "Scaling (paper-part1 with N followers on a wedge; lockstep run, then a realtime run at 100 Hz):\n\n";
-        md += "| N | processes | lockstep ticks/s | µs/tick | loop p99 µs | floor ticks/s | realtime misses | period error p99 µs | CPU % (realtime) | RSS MB total | RSS MB/process | shm MB |\n";
-        md += "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+        md += "| N | processes | lockstep ticks/s | µs/tick | loop p99 µs | floor ticks/s | uds ticks/s | iceoryx2/uds | uds loop p99 µs | realtime misses | period error p99 µs | CPU % (realtime: whole run / steady) | steady CPU µs per follower-tick (tree / follower) | RSS MB total | RSS MB/process | shm MB |\n";
+        md += "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
         for r in &res.scaling {
             let _ = writeln!(
                 md,
-                "| {} | {} | {:.0} | {:.0} | {} | {:.0} | {} of {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                "| {} | {} | {:.0} | {:.0} | {} | {:.0} | {} | {} | {} | {} of {} | {:.0} | {:.1} / {} | {} / {} | {:.1} | {:.1} | {:.1} |",
                 r.followers,
                 r.processes,
                 r.lockstep_ticks_per_s,
                 r.lockstep_us_per_tick,
                 opt(r.loop_p99_us),
                 r.floor_ticks_per_s,
+                r.uds_ticks_per_s.map_or("-".into(), |u| format!("{u:.0}")),
+                r.uds_ticks_per_s.map_or("-".into(), |u| format!("{:.2}", r.lockstep_ticks_per_s / u)),
+                opt(r.uds_loop_p99_us),
                 r.realtime_misses,
                 r.realtime_ticks * (r.followers as u64 + 1),
                 r.realtime_period_error_p99_us,
                 r.cpu_percent,
+                opt1(r.steady_cpu_percent),
+                opt1(r.cpu_us_per_follower_tick),
+                opt1(r.follower_cpu_us_per_tick),
                 r.rss_mb_total,
                 r.rss_mb_per_process,
                 r.shm_mb
+            );
+        }
+        if let Some(w) = res.wake_floor_us {
+            let _ = writeln!(
+                md,
+                "\nOne wake-up from a 10 ms sleep costs {w:.1} µs of CPU on this machine (a thread doing nothing else, median of 5 × 100): the least a process woken once per tick costs per tick."
             );
         }
         md += "\n";

@@ -46,6 +46,11 @@ pub fn scaling(path: &Path, rows: &[ScalingRow]) -> anyhow::Result<()> {
             points: rows.iter().map(|r| (n(r), 1e6 / r.floor_ticks_per_s)).collect(),
         },
         Series {
+            name: "µs per lockstep tick (uds baseline)",
+            color: RGBColor(140, 86, 75),
+            points: rows.iter().filter_map(|r| r.uds_ticks_per_s.map(|u| (n(r), 1e6 / u))).collect(),
+        },
+        Series {
             name: "loop closure p99 µs (lockstep)",
             color: RGBColor(214, 39, 40),
             points: rows.iter().filter_map(|r| r.loop_p99_us.map(|p| (n(r), p))).collect(),

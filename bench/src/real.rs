@@ -10,8 +10,13 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-/// How often the processes of a real run are sampled (the `/proc` times count in 10 ms ticks).
-const SAMPLE_EVERY: Duration = Duration::from_millis(10);
+/// How often the processes of a real run are sampled. Each sample reads two `/proc` files per
+/// process and lists /dev/shm: at N = 64 every 10 ms that was 14 000 file reads a second on the
+/// machine whose chain it measures (the `/proc` times count in 10 ms ticks anyway).
+const SAMPLE_EVERY: Duration = Duration::from_millis(100);
+
+/// How long after every process is there the steady window starts (start-up done).
+const SETTLE: Duration = Duration::from_secs(1);
 
 /// What one real run measured.
 #[derive(Debug, Clone)]
@@ -43,6 +48,37 @@ pub struct RealOutcome {
     pub processes: usize,
     /// Realtime runs: the plant's tick timing from the flight log.
     pub realtime: Option<RealtimeFigures>,
+    /// The CPU of the steady part of the run (start-up and teardown left out), if it lasted
+    /// long enough to have one.
+    pub steady: Option<SteadyCpu>,
+}
+
+/// CPU over the steady part of a run: from [`SETTLE`] after every process was there to the
+/// last sample before the first one ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SteadyCpu {
+    /// The window's length (s).
+    pub seconds: f64,
+    /// CPU seconds of the whole tree (formation and its children) in it.
+    pub tree_s: f64,
+    /// CPU seconds of the follower processes in it.
+    pub followers_s: f64,
+}
+
+impl SteadyCpu {
+    /// From samples `(time s, tree CPU s, followers' CPU s, processes)`.
+    fn of(series: &[(f64, f64, f64, usize)]) -> Option<Self> {
+        let most = series.iter().map(|s| s.3).max()?;
+        let first = series.iter().position(|s| s.3 == most)?;
+        let from = series[first..].iter().position(|s| s.0 >= series[first].0 + SETTLE.as_secs_f64())? + first;
+        let to = series[from..].iter().position(|s| s.3 < most).map_or(series.len(), |i| i + from) - 1;
+        let (a, b) = (series[from], series[to]);
+        (b.0 - a.0 >= SETTLE.as_secs_f64()).then_some(SteadyCpu {
+            seconds: b.0 - a.0,
+            tree_s: b.1 - a.1,
+            followers_s: b.2 - a.2,
+        })
+    }
 }
 
 /// The timing of a realtime run, from its flight log (every tick's `period_error_ns`: how
@@ -123,6 +159,8 @@ struct Samples {
     shm_max: u64,
     /// Most processes (formation and its children) seen in one sample.
     procs_max: usize,
+    /// Every sample: (s since the first, tree CPU s, followers' CPU s, processes).
+    series: Vec<(f64, f64, f64, usize)>,
 }
 
 /// Whether `label` names a process of the run.
@@ -150,11 +188,12 @@ fn sample(pid: u32, out: &Path, stall: Duration, stop: &mpsc::Receiver<()>) -> S
     let mut last_sum = f64::NAN;
     let mut last_change = Instant::now();
     let mut terminated_at: Option<Instant> = None;
+    let t0 = Instant::now();
     loop {
         if let Some(c) = procs::proc_cpu_s(pid, hz) {
             s.formation_last = c;
             let kids = procs::children_of(pid);
-            let mut sum = 0.0;
+            let (mut sum, mut followers) = (0.0, 0.0);
             for k in &kids {
                 if let Some(c) = procs::proc_cpu_s(*k, hz) {
                     let e = s.kids.entry(*k).or_insert_with(|| (procs::label_of(*k), 0.0));
@@ -164,8 +203,12 @@ fn sample(pid: u32, out: &Path, stall: Duration, stop: &mpsc::Receiver<()>) -> S
                     }
                     e.1 = c;
                     sum += c;
+                    if e.0.starts_with('f') && is_role(&e.0) {
+                        followers += c;
+                    }
                 }
             }
+            s.series.push((t0.elapsed().as_secs_f64(), c + sum, followers, kids.len() + 1));
             if !kids.is_empty() && terminated_at.is_none() {
                 s.formation_with_children = c;
             }
@@ -341,6 +384,7 @@ pub fn run(
         Some(w) if !samples.stalled => Some(formation_ipc::latency::Latency::read(&w.histogram)?),
         _ => None,
     };
+    let steady = SteadyCpu::of(&samples.series);
     let rss_kb_total = samples.rss_kb_max;
     let shm_bytes = samples.shm_max;
     let mut cpu: Vec<(String, f64)> = samples.kids.into_values().collect();
@@ -362,11 +406,31 @@ pub fn run(
         shm_bytes,
         processes: samples.procs_max,
         realtime,
+        steady,
     })
 }
 
 #[cfg(test)]
 mod tests {
+    use super::SteadyCpu;
+
+    #[test]
+    fn the_steady_window_leaves_out_start_up_and_teardown() {
+        // 0.5 s of start-up at 2 CPU s/s with 3 processes, then 5 processes at 0.2 CPU s/s
+        // (0.1 of it the followers') for 4 s, then teardown.
+        let mut series = vec![(0.0, 0.0, 0.0, 1), (0.25, 0.5, 0.0, 3)];
+        for i in 0..=40 {
+            let t = 0.5 + 0.1 * i as f64;
+            series.push((t, 1.0 + 0.2 * (t - 0.5), 0.1 * (t - 0.5), 5));
+        }
+        series.push((4.6, 2.5, 0.5, 4));
+        let s = SteadyCpu::of(&series).unwrap();
+        assert!((s.seconds - 3.0).abs() < 1e-9, "{s:?}");
+        assert!((s.tree_s - 0.6).abs() < 1e-9 && (s.followers_s - 0.3).abs() < 1e-9, "{s:?}");
+        // Too short to have a steady part.
+        assert_eq!(SteadyCpu::of(&series[..15]), None);
+    }
+
     #[test]
     fn roles() {
         for r in ["plant", "sensor", "leader", "f1", "f12"] {

@@ -106,9 +106,9 @@ fn a_stuck_run_is_reported_and_reaped() {
 
 #[test]
 fn too_many_followers_is_refused_before_anything_starts() {
-    let o = Command::new(floor_bin()).args(["--scaling", "--followers-list", "1,65"]).output().unwrap();
+    let o = Command::new(floor_bin()).args(["--scaling", "--followers-list", "1,129"]).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("65 followers"), "{err}");
+    assert!(err.contains("129 followers"), "{err}");
     assert!(String::from_utf8_lossy(&o.stdout).is_empty(), "it started something");
 }

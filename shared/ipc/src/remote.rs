@@ -2,7 +2,7 @@
 //!
 //! Each Zenoh sample carries one [`Envelope`] encoded with [`formation_log::codec`]: a magic number, the
 //! wire version, the run id and one [`Body`]. Bodies carry only the rows in use (a measurement
-//! of 3 robots is ~200 bytes, not the 65-row shared-memory payload). A receiver accepts a sample
+//! of 3 robots is ~200 bytes, not the 129-row shared-memory payload). A receiver accepts a sample
 //! only if it is at most [`MAX_WIRE_BYTES`], decodes completely, has this version and run id,
 //! arrived under the key its body belongs to, and its rows fit the payloads; anything else is
 //! dropped and counted by [`DropReason`].
@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 pub const MAGIC: u32 = 0x464d_5a31;
 /// Bumped whenever a [`Body`] changes.
 pub const WIRE_VERSION: u16 = 1;
-/// Largest sample accepted (a full 65-robot scan with 16 readings each is ~35 kB).
-pub const MAX_WIRE_BYTES: usize = 64 * 1024;
+/// Largest sample accepted (a full 129-robot scan with 32 readings each is ~130 kB).
+pub const MAX_WIRE_BYTES: usize = 256 * 1024;
 
 /// One sample on Zenoh.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

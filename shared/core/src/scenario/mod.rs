@@ -25,7 +25,7 @@ pub use overrides::apply_override;
 use overrides::lookup;
 
 /// Most followers a scenario may have (services are sized for it).
-pub const MAX_FOLLOWERS: usize = 64;
+pub const MAX_FOLLOWERS: usize = 128;
 
 /// A scenario that failed to load.
 #[derive(Debug, Error, Clone, PartialEq)]
