@@ -260,7 +260,7 @@ struct Results {
 }
 
 /// The CPU one wake-up costs on this machine: a thread that does nothing but sleep 10 ms,
-/// [`WAKES`] times, timed from its own `/proc/thread-self/schedstat` (ns of CPU, not jiffies).
+/// 100 times, timed from its own `/proc/thread-self/schedstat` (ns of CPU, not jiffies).
 /// The least a process woken once per tick can cost per tick; on a VM it includes the exit
 /// from the idle halt and the cold caches after 10 ms away. Median of 5 rounds, in µs.
 fn wake_floor_us() -> anyhow::Result<f64> {
