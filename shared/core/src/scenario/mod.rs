@@ -799,11 +799,12 @@ mod tests {
         let e = err_of(&none, &[]);
         assert!(e.contains("followers = []"), "{e}");
         let mut many = base();
-        for _ in 0..63 {
+        // paper-part1 has 2: one more than the most.
+        for _ in 0..MAX_FOLLOWERS - 1 {
             many += "\n[[followers]]\nl = 1.5\nphi = 3.0\ninitial = [0.0, 0.0, 0.0]\n";
         }
         let e = err_of(&many, &[]);
-        assert!(e.contains("65 given, at most 64"), "{e}");
+        assert!(e.contains(&format!("{} given, at most {MAX_FOLLOWERS}", MAX_FOLLOWERS + 1)), "{e}");
     }
 
     #[test]
