@@ -398,7 +398,7 @@ impl LeaderController {
 
 /// `filter` mode: how much faster (rad/s) than its plan the leader may turn while it tracks
 /// its reference ([`turn_within_plan`]).
-const LEADER_TURN_EXCESS: f64 = 0.25;
+const LEADER_TURN_EXCESS: f64 = 0.5;
 
 /// `filter` mode: the leader's tracking command `u` with its turn rate held to the plan's
 /// |`omega_plan`| plus [`LEADER_TURN_EXCESS`], near its reference. The leader's heading carries
@@ -416,7 +416,18 @@ const LEADER_TURN_EXCESS: f64 = 0.25;
 /// 200-field sweeps fields with a follower beyond 3 m went from 42 to 29 (seeds 62595, 2718,
 /// 8080: 9, 8, 3 to 3, 3, 3; the formation RMS mean from 0.082, 0.088, 0.083 m to 0.071,
 /// 0.073, 0.072 m). An excess of 0.5 rad/s gave 4, 5, 2 there and 1 rad/s 5, 5, 2 (held at any
-/// distance); fading from 0.5 m instead of 1 m gave 5 more such fields on six seeds.
+/// distance); fading from 0.5 m instead of 1 m gave 5 more such fields on six seeds. That was
+/// 0.25 rad/s, before the slots were laid out in the formation frame (whose own turn is
+/// bounded, [`Recovery::frame`]). With the frame, 0.25 rad/s was what kept a leader that came
+/// back from a detour with its heading 1.1 rad off its path from unwinding it: near its
+/// reference it turned back at 0.25 rad/s for 4-5 s, overshot its path by 1 m and swung the
+/// wedge with it, and 6 of 1400 wedge fields ended with a follower 5-8 cm from its slot. With
+/// 0.5 rad/s, on 21 200-field sweeps (14 two-follower seeds, 7 wedge; `formation sweep --count
+/// 200 --mode filter --duration 40`, seeds in the note of 2026-12-17), back to back against
+/// 0.25: wedge fields not back at the end 6 → 0; fields with a follower beyond 3 m 7 → 6
+/// (two-follower) and 12 → 14 (wedge); the formation RMS mean after 5 s lower on 19 of the 21
+/// seeds; 0 violations, with noise too. 1 rad/s gave 20 two-follower fields beyond 3 m; 0.6
+/// only for turns back toward the reference's heading (0.25 away from it), 10 and 13.
 fn turn_within_plan(u: Command, omega_plan: f64, offset: f64) -> Command {
     let cap = omega_plan.abs() + LEADER_TURN_EXCESS;
     let free = crate::tracking::smoothstep(offset / TURN_HELD_WITHIN - 1.0);
