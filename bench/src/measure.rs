@@ -679,7 +679,7 @@ fn markdown(res: &Results, machine: &Value, command: &str) -> String {
                 r.lockstep_us_per_tick,
                 opt(r.loop_p99_us),
                 r.floor_ticks_per_s,
-                r.uds_ticks_per_s.map_or("-".into(), |u| format!("{u:.0}")),
+                opt(r.uds_ticks_per_s),
                 r.uds_ticks_per_s.map_or("-".into(), |u| format!("{:.2}", r.lockstep_ticks_per_s / u)),
                 opt(r.uds_loop_p99_us),
                 r.realtime_misses,

@@ -116,17 +116,20 @@ fn a_listener_of_many_notifiers_can_stick_and_the_guard_heals_it() {
                 Duration::from_millis(2),
             );
         }
-        // The probe: one notification; does the WaitSet wake for it?
-        probe.notify().unwrap();
-        let mut woke = false;
-        let _ = ws.wait_and_process_once_with_timeout(
-            |id| {
-                woke |= id.has_event_from(&guard);
-                CallbackProgression::Continue
-            },
-            PROBE,
-        );
-        if woke {
+        // One notification of the probe; whether the WaitSet wakes for it within PROBE.
+        let probed = || {
+            probe.notify().unwrap();
+            let mut woke = false;
+            let _ = ws.wait_and_process_once_with_timeout(
+                |id| {
+                    woke |= id.has_event_from(&guard);
+                    CallbackProgression::Continue
+                },
+                PROBE,
+            );
+            woke
+        };
+        if probed() {
             let _ = listener.try_wait(|_| {});
             continue;
         }
@@ -136,16 +139,7 @@ fn a_listener_of_many_notifiers_can_stick_and_the_guard_heals_it() {
         listener.try_wait(|_| got += 1).unwrap();
         assert!(got > 0, "round {rounds}: the WaitSet missed the probe and try_wait found nothing");
         // ...and the listener wakes its WaitSet again.
-        probe.notify().unwrap();
-        let mut again = false;
-        let _ = ws.wait_and_process_once_with_timeout(
-            |id| {
-                again |= id.has_event_from(&guard);
-                CallbackProgression::Continue
-            },
-            PROBE,
-        );
-        assert!(again, "round {rounds}: still stuck after the guard's drain");
+        assert!(probed(), "round {rounds}: still stuck after the guard's drain");
         let _ = listener.try_wait(|_| {});
     }
     stop.store(true, Ordering::SeqCst);
