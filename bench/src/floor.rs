@@ -6,7 +6,7 @@ use crate::procs::{self, Children, StartFailure};
 use crate::roles::{RoleKind, robot_names};
 use anyhow::{Context, bail};
 use formation_ipc::messages::{LeaderEvents, Progress, Record};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, TransportError, events, ready_id};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::path::Path;
@@ -173,15 +173,15 @@ fn record(
     let mut stalled = false;
     let mut last_seen = Instant::now();
     let started = Instant::now();
-    start.notify().map_err(transport::err("notify start"))?;
+    start.notify().map_err(|error| TransportError::Notify { topic: events::START.into(), error })?;
     timer.every(Duration::from_millis(100))?;
-    let g_rec = ws.attach_notification(&records.listener).map_err(transport::err("attach records"))?;
-    let g_ev = ws.attach_notification(&leader_events.listener).map_err(transport::err("attach leader events"))?;
-    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let g_rec = transport::attach(&ws, "records", &records.listener)?;
+    let g_ev = transport::attach(&ws, "leader events", &leader_events.listener)?;
+    let g_timer = transport::attach(&ws, "timer", &timer)?;
     let mut failure: Option<anyhow::Error> = None;
     let mut buf = Box::new(Record::ZERO);
     let mut ev = Box::new(LeaderEvents::ZERO);
-    let result = ws.wait_and_process(|id| {
+    let result = transport::wait_and_process(&ws, "recording the run", |id| {
         let mut step = || -> anyhow::Result<()> {
             if id.has_event_from(&g_ev) {
                 leader_events.drain_events()?;
@@ -242,7 +242,7 @@ fn record(
     if let Some(e) = failure {
         return Err(e);
     }
-    match result.map_err(transport::err("recording the run"))? {
+    match result? {
         WaitSetRunResult::StopRequest if done || stalled => {}
         r => bail!("recording ended early ({r:?}) after {got} ticks"),
     }

@@ -14,11 +14,9 @@ use formation_ipc::messages::{
     CommandWire, LeaderEvents, LeaderState, Measurement, Progress, Record, RecordRow, Scan, Truth,
 };
 use formation_ipc::transport::{
-    self, CommandOutlet, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Timer, Topic, announce_ready, command_subscriber,
-    events,
+    self, CommandOutlet, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready,
+    command_subscriber, events,
 };
-use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetAttachmentId;
 
 /// What a role process is told on its command line.
 #[derive(Debug, Clone)]
@@ -81,25 +79,6 @@ fn say(line: String) {
     let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
 }
 
-/// `wait_and_process` with the real processes' error pattern: the first error stops the loop and
-/// is returned; SIGTERM/SIGINT end it with Ok.
-fn serve(
-    ws: &WaitSet<Ipc>,
-    what: &str,
-    mut step: impl FnMut(WaitSetAttachmentId<Ipc>) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    let mut failure = None;
-    ws.wait_and_process(|id| match step(id) {
-        Ok(()) => CallbackProgression::Continue,
-        Err(e) => {
-            failure = Some(e);
-            CallbackProgression::Stop
-        }
-    })
-    .map_err(transport::err(what))?;
-    failure.map_or(Ok(()), Err)
-}
-
 /// The plant's lockstep state, as in `plant/src/main.rs` minus eq. (1) and the noise.
 struct PlantLoop {
     last_tick: u64,
@@ -128,7 +107,8 @@ impl PlantLoop {
 
     fn poll(&mut self, subs: &[iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>]) -> anyhow::Result<()> {
         for (r, sub) in subs.iter().enumerate() {
-            while let Some(s) = sub.receive().map_err(transport::err("receive command"))? {
+            let fail = |error| TransportError::Receive { topic: events::COMMANDS.into(), error };
+            while let Some(s) = sub.receive().map_err(fail)? {
                 let c = *s.payload();
                 if c.robot as usize == r && c.tick <= self.k {
                     self.latest[r] = Some(c);
@@ -185,28 +165,11 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
         .context("opening the command services")?;
     let commands = transport::listener(&node, events::COMMANDS)?;
     let start = transport::listener(&node, events::START)?;
-    // The real plant's watchdog timer (its realtime tick timer is not needed in lockstep).
-    let timer = Timer::new()?;
     announce_ready(&node, Role::Plant)?;
-
-    let ws = transport::waitset()?;
-    {
-        let g = ws.attach_notification(&start).map_err(transport::err("attach start"))?;
-        let mut started = false;
-        ws.wait_and_process(|id| {
-            if id.has_event_from(&g) {
-                started = true;
-                return CallbackProgression::Stop;
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(transport::err("wait for start"))?;
-        if !started {
-            return Ok(());
-        }
+    if !harness::wait_for("start", &start)? {
+        return Ok(());
     }
-
-    let mut lp = PlantLoop {
+    let lp = PlantLoop {
         last_tick: a.ticks - 1,
         k: 0,
         robots,
@@ -218,50 +181,26 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
         truth: Box::new(Truth::ZERO),
         done: false,
     };
-    let g_cmd = ws.attach_notification(&commands).map_err(transport::err("attach commands"))?;
-    let g_prog = ws.attach_notification(&progress.listener).map_err(transport::err("attach progress"))?;
-    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
-    // The real plant's watchdog: iceoryx2 0.10 can lose a notification under load, so every
-    // wake-up drains every input and a 20 ms timer wakes the plant if one was lost.
-    timer.every(std::time::Duration::from_millis(20))?;
     // Loop-closure latency, measured as in `plant --latency-histogram`.
-    let mut latency = a.latency_file.as_ref().map(|_| formation_ipc::latency::Latency::new());
-    let mut published_ns = transport::now_ns();
-    let mut latency_tick: Option<u64> = None;
-    lp.publish(&measurement, &truth)?;
-    let r = serve(&ws, "plant loop", |id| {
-        if id.has_event_from(&g_timer) {
-            timer.ack();
-        }
-        let _ = (&g_prog, &g_cmd);
-        progress.drain_events()?;
-        progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
-        commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-        if lp.done {
-            return Ok(());
-        }
-        lp.poll(&subs)?;
-        if let Some(h) = latency.as_mut() {
-            if lp.have_all() && latency_tick != Some(lp.k) {
-                h.record_ns(transport::now_ns() - published_ns);
-                latency_tick = Some(lp.k);
-            }
-        }
-        let recorder = record.subscribers() > 0;
-        while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
-            lp.finish(&record)?;
-            if !lp.done {
-                published_ns = transport::now_ns();
-                lp.publish(&measurement, &truth)?;
-            }
-        }
-        if let (true, Some(path)) = (lp.done, &a.latency_file) {
-            if let Some(h) = latency.take() {
-                h.write(path)?;
-            }
-        }
-        Ok(())
-    });
+    let latency = a.latency_file.as_ref().map(|_| formation_ipc::latency::Latency::new());
+    let (progress, progress_events) = progress.split();
+    let mut role = PlantRole {
+        lp,
+        measurement,
+        truth,
+        record,
+        progress,
+        subs,
+        latency,
+        latency_file: a.latency_file.clone(),
+        published_ns: transport::now_ns(),
+        latency_tick: None,
+    };
+    role.lp.publish(&role.measurement, &role.truth)?;
+    // The real plant's loop: woken by the commands and the progress, each drained at every
+    // wake-up, and its 20 ms watchdog (iceoryx2 0.10 can lose a notification under load).
+    let r = harness::run_on("plant loop", &[&commands, &progress_events], role.watchdog(), &mut role);
+    let lp = &role.lp;
     if !lp.done {
         let commands: Vec<Option<u64>> = lp.latest.iter().map(|c| c.map(|c| c.tick)).collect();
         say(format!(
@@ -274,12 +213,66 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     r
 }
 
+/// The plant role's step: the real plant's lockstep step minus eq. (1), the noise and the node
+/// scan.
+struct PlantRole {
+    lp: PlantLoop,
+    measurement: Outlet<Measurement>,
+    truth: Outlet<Truth>,
+    record: Outlet<Record>,
+    progress: transport::Reader<Progress>,
+    subs: Vec<iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>>,
+    latency: Option<formation_ipc::latency::Latency>,
+    latency_file: Option<std::path::PathBuf>,
+    published_ns: i64,
+    latency_tick: Option<u64>,
+}
+
+impl PlantRole {
+    /// The real plant's watchdog period, from now.
+    fn watchdog(&self) -> i64 {
+        transport::now_ns() + PLANT_WATCHDOG_NS
+    }
+}
+
+impl Step for PlantRole {
+    fn on_wake(&mut self, now: i64) -> anyhow::Result<i64> {
+        let lp = &mut self.lp;
+        self.progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+        if lp.done {
+            return Ok(now + PLANT_WATCHDOG_NS);
+        }
+        lp.poll(&self.subs)?;
+        if let Some(h) = self.latency.as_mut() {
+            if lp.have_all() && self.latency_tick != Some(lp.k) {
+                h.record_ns(transport::now_ns() - self.published_ns);
+                self.latency_tick = Some(lp.k);
+            }
+        }
+        let recorder = self.record.subscribers() > 0;
+        while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
+            lp.finish(&self.record)?;
+            if !lp.done {
+                self.published_ns = transport::now_ns();
+                lp.publish(&self.measurement, &self.truth)?;
+            }
+        }
+        if let (true, Some(path)) = (lp.done, &self.latency_file) {
+            if let Some(h) = self.latency.take() {
+                h.write(path)?;
+            }
+        }
+        Ok(now + PLANT_WATCHDOG_NS)
+    }
+}
+
 /// The real loops' pacing in lockstep: the leader's guard, the follower's poll, the sensor's
 /// poll, and the retry when the trigger came before the measurement.
 const LEADER_GUARD_NS: i64 = 50_000_000;
 const FOLLOWER_POLL_NS: i64 = 20_000_000;
 const SENSOR_POLL_NS: i64 = 50_000_000;
 const RETRY_NS: i64 = 1_000_000;
+const PLANT_WATCHDOG_NS: i64 = 20_000_000;
 
 /// The sensor role: a scan per new truth, on the real sensor's harness.
 struct SensorRole {

@@ -22,7 +22,9 @@ use clap::Parser;
 use formation_core::hosts::{Hosts, local_run_id};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
 use formation_ipc::remote::{self, DropReason, Remote};
-use formation_ipc::transport::{self, CommandOutlet, Inlet, Ipc, Outlet, Role, Timer, Topic, Wakeup, events};
+use formation_ipc::transport::{
+    self, CommandOutlet, Inlet, Ipc, Outlet, Role, Timer, Topic, TransportError, Wakeup, events,
+};
 use iceoryx2::prelude::*;
 use std::collections::{BTreeMap, VecDeque};
 use std::process::ExitCode;
@@ -298,13 +300,13 @@ fn run(args: &Args) -> anyhow::Result<()> {
             Outbound::Events(i) => &i.listener,
             Outbound::Command(_) => continue,
         };
-        guards.push(ws.attach_notification(l).map_err(transport::err("attach listener"))?);
+        guards.push(transport::attach(&ws, "listener", l)?);
     }
     if let Some(l) = &command_listener {
-        guards.push(ws.attach_notification(l).map_err(transport::err("attach commands"))?);
+        guards.push(transport::attach(&ws, "commands", l)?);
     }
-    guards.push(ws.attach_notification(&wakeup).map_err(transport::err("attach wakeup"))?);
-    guards.push(ws.attach_notification(&poll).map_err(transport::err("attach poll"))?);
+    guards.push(transport::attach(&ws, "wakeup", &wakeup)?);
+    guards.push(transport::attach(&ws, "poll", &poll)?);
 
     // Every route counted from zero; the loop only increments (no allocation per sample).
     let mut counts = Counts {
@@ -324,12 +326,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
         routes.outbound.iter().map(Topic::name).collect::<Vec<_>>(),
         routes.inbound.iter().map(Topic::name).collect::<Vec<_>>()
     );
-    let result = transport::wait_and_process(&ws, |_| {
+    let result = transport::wait_and_process(&ws, "bridge loop", |_| {
         let mut step = || -> anyhow::Result<()> {
             poll.ack();
             wakeup.ack();
             if let Some(l) = &command_listener {
-                l.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
+                transport::drain(l, events::COMMANDS)?;
             }
             for (t, o, publisher) in &outbound {
                 let mut sent = 0u64;
@@ -344,7 +346,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
                     Outbound::Leader(i) => forward(i, &mut scratch.l, run_id, &mut buf, &mut put)?,
                     Outbound::Events(i) => forward(i, &mut scratch.e, run_id, &mut buf, &mut put)?,
                     Outbound::Command(sub) => {
-                        while let Some(s) = sub.receive().map_err(transport::err("receive command"))? {
+                        while let Some(s) = sub
+                            .receive()
+                            .map_err(|error| TransportError::Receive { topic: events::COMMANDS.into(), error })?
+                        {
                             remote::encode(run_id, s.payload(), &mut buf)?;
                             put(&buf)?;
                         }
@@ -396,7 +401,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
                         if let (true, true, Some(n)) = (up, remote_process, &ready_notifier) {
                             if let Some(role) = role_of(&name, &robots) {
                                 n.notify_with_custom_event_id(transport::ready_id(role))
-                                    .map_err(transport::err("notify ready"))?;
+                                    .map_err(|error| TransportError::Notify { topic: events::READY.into(), error })?;
                             }
                         }
                     }
@@ -447,8 +452,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             Ok(()) if done => CallbackProgression::Stop,
             r => formation_ipc::process::keep_going(r, &mut failure),
         }
-    })
-    .map_err(transport::err("bridge loop"));
+    });
     drop(guards);
     if is_main {
         // Tell the other hosts the run is over.

@@ -5,7 +5,7 @@ use formation_core::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultKin
 use formation_core::scenario::Scenario;
 use formation_ipc::children::{Children, StartFailure, wait_until_ready};
 use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, events, ready_id};
+use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, TransportError, events, ready_id};
 use formation_log::flightlog::{
     CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
 };
@@ -486,16 +486,16 @@ fn record_run(
     let total = scenario.ticks() + 1;
     let bar = crate::progress::bar(&scenario.name, "ticks", total, quiet);
     let started = Instant::now();
-    start.notify().map_err(transport::err("notify start"))?;
+    start.notify().map_err(|error| TransportError::Notify { topic: events::START.into(), error })?;
     timer.every(Duration::from_millis(10))?;
     let mut last_progress = Instant::now();
 
-    let g_rec = ws.attach_notification(&records.listener).map_err(transport::err("attach records"))?;
-    let g_ev = ws.attach_notification(&leader_events.listener).map_err(transport::err("attach leader events"))?;
-    let g_timer = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let g_rec = transport::attach(&ws, "records", &records.listener)?;
+    let g_ev = transport::attach(&ws, "leader events", &leader_events.listener)?;
+    let g_timer = transport::attach(&ws, "timer", &timer)?;
     let mut failure: Option<anyhow::Error> = None;
     let mut buf = Box::new(Record::ZERO);
-    let result = transport::wait_and_process(&ws, |id| {
+    let result = transport::wait_and_process(&ws, "recording the run", |id| {
         let mut step = || -> anyhow::Result<()> {
             // Every wake-up (the 10 ms timer included) reads both inputs: a lost notification
             // must not hold the plant at its flow-control window.
@@ -562,8 +562,7 @@ fn record_run(
                 CallbackProgression::Stop
             }
         }
-    })
-    .map_err(transport::err("recording the run"));
+    });
     drop((g_rec, g_ev, g_timer));
     if let Some(bar) = &bar {
         bar.finish_and_clear();
@@ -635,11 +634,11 @@ fn host_loop(
     }
     let started = Instant::now();
     h.timer.every(Duration::from_millis(10))?;
-    let g_timer = h.ws.attach_notification(h.timer).map_err(transport::err("attach timer"))?;
+    let g_timer = transport::attach(h.ws, "timer", h.timer)?;
     let mut ended = false;
     let mut failure: Option<anyhow::Error> = None;
     let mut faults = Vec::new();
-    let result = transport::wait_and_process(h.ws, |_| {
+    let result = transport::wait_and_process(h.ws, "supervising this host", |_| {
         h.timer.ack();
         let mut step = || -> anyhow::Result<()> {
             let t = started.elapsed().as_secs_f64();
@@ -663,8 +662,7 @@ fn host_loop(
                 CallbackProgression::Stop
             }
         }
-    })
-    .map_err(transport::err("supervising this host"));
+    });
     drop(g_timer);
     children.stop_all(Duration::from_secs(3));
     let reason = match (&result, &failure) {

@@ -194,7 +194,7 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
     let timer = Timer::new()?;
     timer.every(Duration::from_millis(200))?;
     let ws = transport::waitset()?;
-    let _g = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let _g = transport::attach(&ws, "timer", &timer)?;
     let mut s = TopState {
         run_id: run_id.to_string(),
         names: Vec::new(),
@@ -246,7 +246,7 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
     };
     if let Some(watch) = once {
         let mut failure = None;
-        transport::wait_and_process(&ws, |_| {
+        transport::wait_and_process(&ws, "top", |_| {
             if let Err(e) = refresh(&mut s) {
                 failure = Some(e);
                 return CallbackProgression::Stop;
@@ -268,7 +268,7 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
     }
     let mut term = ratatui::init();
     let mut failure = None;
-    let r = transport::wait_and_process(&ws, |_| {
+    let r = transport::wait_and_process(&ws, "top", |_| {
         use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
         if let Err(e) = refresh(&mut s) {
             failure = Some(e);

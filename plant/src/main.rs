@@ -4,10 +4,10 @@
 
 use anyhow::Context;
 use clap::Parser;
+use formation_ipc::harness;
 use formation_ipc::messages::{MAX_ROBOTS, Measurement, Progress, Record, Truth};
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, announce_ready, command_subscriber, events};
-use iceoryx2::prelude::*;
+use formation_ipc::transport::{self, Inlet, Outlet, Role, Topic, announce_ready, command_subscriber, events};
 use std::process::ExitCode;
 
 /// The plant of a formation run.
@@ -46,7 +46,7 @@ struct Args {
 mod tick;
 mod wake;
 
-use tick::{Loop, WATCHDOG};
+use tick::Loop;
 use wake::{Ports, Wake};
 
 fn main() -> ExitCode {
@@ -72,49 +72,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .context("opening the command services")?;
     let commands = transport::listener(&node, events::COMMANDS)?;
     let start = transport::listener(&node, events::START)?;
-    let timer = Timer::new()?;
-    let watchdog = Timer::new()?;
     announce_ready(&node, Role::Plant)?;
-
-    let ws = transport::waitset()?;
-    if !args.no_wait && args.resume_from.is_none() {
-        let g = ws.attach_notification(&start).map_err(transport::err("attach start"))?;
-        let mut started = false;
-        transport::wait_and_process(&ws, |id| {
-            if id.has_event_from(&g) {
-                started = true;
-                return CallbackProgression::Stop;
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(transport::err("wait for start"))?;
-        drop(g);
-        if !started {
-            return Ok(()); // terminated before the start
-        }
+    if !args.no_wait && args.resume_from.is_none() && !harness::wait_for("start", &start)? {
+        return Ok(()); // terminated before the start
     }
 
     let mut lp = Loop::new(&scenario);
     if let Some(log) = &args.resume_from {
         lp.resume_from(log)?;
     }
-    let ports = Ports { measurement, truth, record, progress, subs, commands, timer, watchdog };
-    let g_cmd = ws.attach_notification(&ports.commands).map_err(transport::err("attach commands"))?;
-    let g_prog = ws.attach_notification(&ports.progress.listener).map_err(transport::err("attach progress"))?;
-    let g_timer = ws.attach_notification(&ports.timer).map_err(transport::err("attach timer"))?;
-    let g_watch = ws.attach_notification(&ports.watchdog).map_err(transport::err("attach watchdog"))?;
-    ports.watchdog.every(WATCHDOG)?;
+    let ports = Ports { measurement, truth, record, progress, subs, commands };
     let mut wake = Wake::start(lp, &ports, &config, args.latency_histogram.as_deref())?;
-    let mut failure: Option<anyhow::Error> = None;
-    transport::wait_and_process(&ws, |id| {
-        let _ = (&g_prog, &g_cmd);
-        let step = wake.on_wake(id.has_event_from(&g_timer), id.has_event_from(&g_watch));
-        formation_ipc::process::keep_going(step, &mut failure)
-    })
-    .map_err(transport::err("plant loop"))?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    drop((g_cmd, g_prog, g_timer, g_watch));
-    Ok(())
+    let first = wake.next_ns();
+    harness::run_on("plant loop", &[&ports.commands, &ports.progress.listener], first, &mut wake)
 }

@@ -6,7 +6,7 @@ use formation_core::model::{Command, Pose};
 use formation_core::plant::{Arrival, Plant, Punctuality};
 use formation_core::scenario::{Limits, Scenario, TimingMode};
 use formation_ipc::messages::{CommandWire, Measurement, Record, RecordRow, Truth};
-use formation_ipc::transport::{self, Ipc, Outlet, RECORD_WINDOW};
+use formation_ipc::transport::{self, Ipc, Outlet, RECORD_WINDOW, Topic, TransportError};
 use std::time::{Duration, Instant};
 
 /// Lockstep: how long the plant waits for a robot's command before it counts as lost.
@@ -131,7 +131,10 @@ impl Loop {
         subs: &[iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>],
     ) -> anyhow::Result<()> {
         for (r, sub) in subs.iter().enumerate() {
-            while let Some(s) = sub.receive().map_err(transport::err("receive command"))? {
+            while let Some(s) = sub.receive().map_err(|error| TransportError::Receive {
+                topic: Topic::Command(self.names[r].clone()).name(),
+                error,
+            })? {
                 let c = *s.payload();
                 // The newest only (a bridge could reorder).
                 let newer = self.latest[r].is_none_or(|l| c.tick >= l.tick);

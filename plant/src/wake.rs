@@ -1,16 +1,19 @@
-//! The plant's work at a wake-up of its WaitSet: drain every input, the watchdog's checks, then
-//! as many lockstep ticks as the commands allow, or the realtime tick that is due.
+//! The plant's step on the process harness (`formation_ipc::harness::run_on`, woken by any
+//! robot's command and the recorder's progress): the watchdog's checks when due, then as many
+//! lockstep ticks as the commands allow, or the realtime tick that is due. The harness's watch
+//! timer is set to the next of the realtime deadline and the watchdog.
 
 use crate::tick::{Loop, NODE_SCAN, WATCHDOG};
 use formation_core::scenario::TimingMode;
+use formation_ipc::harness::Step;
 use formation_ipc::latency::Latency;
 use formation_ipc::messages::{CommandWire, Measurement, Progress, Record, Truth};
-use formation_ipc::transport::{self, Inlet, Ipc, Outlet, Timer};
+use formation_ipc::transport::{self, Inlet, Ipc, Outlet};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use std::path::Path;
 
-/// The plant's ports and timers.
+/// The plant's ports.
 pub(crate) struct Ports {
     pub(crate) measurement: Outlet<Measurement>,
     pub(crate) truth: Outlet<Truth>,
@@ -20,10 +23,6 @@ pub(crate) struct Ports {
     pub(crate) subs: Vec<Subscriber<Ipc, CommandWire, ()>>,
     /// Any robot's command came.
     pub(crate) commands: Listener<Ipc>,
-    /// Realtime: the next tick's deadline.
-    pub(crate) timer: Timer,
-    /// Every [`WATCHDOG`].
-    pub(crate) watchdog: Timer,
 }
 
 /// The wait loop's state besides the tick's: the node scan and `--latency-histogram`.
@@ -38,10 +37,12 @@ pub(crate) struct Wake<'a> {
     latency: Option<Latency>,
     latency_path: Option<&'a Path>,
     latency_tick: Option<u64>,
+    /// When the watchdog's checks are next due (every [`WATCHDOG`]).
+    watchdog_ns: i64,
 }
 
 impl<'a> Wake<'a> {
-    /// Publishes the first tick (and, realtime, arms the timer for the next).
+    /// Publishes the first tick; [`Wake::next_ns`] is then the first look.
     pub(crate) fn start(
         mut lp: Loop,
         ports: &'a Ports,
@@ -58,28 +59,48 @@ impl<'a> Wake<'a> {
         let latency = latency_path.map(|_| Latency::new());
         let published_ns = transport::now_ns();
         lp.publish(&ports.measurement, &ports.truth)?;
-        if lp.mode == TimingMode::Realtime {
-            ports.timer.fire_at(lp.started_ns + (lp.k as i64 + 1) * lp.period_ns)?;
-        }
-        Ok(Self { lp, ports, config, scan, published_ns, latency, latency_path, latency_tick: None })
+        let watchdog_ns = published_ns + WATCHDOG.as_nanos() as i64;
+        Ok(Self { lp, ports, config, scan, published_ns, latency, latency_path, latency_tick: None, watchdog_ns })
     }
 
-    /// One wake-up; `timer` and `watchdog`: whether they fired.
-    pub(crate) fn on_wake(&mut self, timer: bool, watchdog: bool) -> anyhow::Result<()> {
+    /// Realtime: when the tick after the published one is due.
+    fn due_ns(&self) -> i64 {
+        self.lp.started_ns + (self.lp.k as i64 + 1) * self.lp.period_ns
+    }
+
+    /// When to look again if no command comes: the watchdog, and in realtime the next deadline.
+    pub(crate) fn next_ns(&self) -> i64 {
+        match self.lp.mode {
+            TimingMode::Realtime if !self.lp.done => self.due_ns().min(self.watchdog_ns),
+            _ => self.watchdog_ns,
+        }
+    }
+}
+
+impl Step for Wake<'_> {
+    /// One wake-up. The harness has drained the command and progress listeners (every
+    /// wake-up: iceoryx2 0.10 can lose a notification under load, seen on formation/commands
+    /// in long lockstep runs, and the watchdog then costs one period instead of the run); every
+    /// input is read here.
+    fn on_wake(&mut self, now_ns: i64) -> anyhow::Result<i64> {
         let p = self.ports;
-        // Every wake-up drains every listener and reads every input: iceoryx2 0.10 can lose
-        // a notification under load (seen on formation/commands in long lockstep runs), and
-        // the watchdog then costs one period instead of the run.
-        p.progress.drain_events()?;
         let lp = &mut self.lp;
         p.progress.for_each(|q| lp.recorded = Some(lp.recorded.map_or(q.tick, |r| r.max(q.tick))))?;
-        p.commands.try_wait(|_| {}).map_err(transport::err("listen on commands"))?;
-        if watchdog {
+        if now_ns >= self.watchdog_ns {
+            self.watchdog_ns = now_ns + WATCHDOG.as_nanos() as i64;
             self.on_watchdog()?;
         }
-        if self.lp.done {
-            return Ok(());
+        if !self.lp.done {
+            self.tick(now_ns)?;
         }
+        Ok(self.next_ns())
+    }
+}
+
+impl Wake<'_> {
+    /// The commands, then the ticks they allow (lockstep) or the one that is due (realtime).
+    fn tick(&mut self, now_ns: i64) -> anyhow::Result<()> {
+        let p = self.ports;
         self.lp.poll(&p.subs)?;
         if let Some(h) = self.latency.as_mut() {
             if self.lp.have_all() && self.latency_tick != Some(self.lp.k) {
@@ -89,7 +110,7 @@ impl<'a> Wake<'a> {
         }
         match self.lp.mode {
             TimingMode::Lockstep => self.lockstep_ticks()?,
-            TimingMode::Realtime if timer => self.realtime_tick()?,
+            TimingMode::Realtime if now_ns >= self.due_ns() => self.realtime_tick()?,
             TimingMode::Realtime => {}
         }
         if let (true, Some(path)) = (self.lp.done, self.latency_path) {
@@ -102,7 +123,6 @@ impl<'a> Wake<'a> {
 
     fn on_watchdog(&mut self) -> anyhow::Result<()> {
         let p = self.ports;
-        p.watchdog.ack();
         // A process restarted while the plant waits (lockstep, held up by a dead
         // sensor) gets the last measurement and truth within a watchdog period.
         p.measurement.update_connections()?;
@@ -136,18 +156,16 @@ impl<'a> Wake<'a> {
         Ok(())
     }
 
-    /// Realtime: the tick whose deadline the timer marked.
+    /// Realtime: the tick whose deadline has come.
     fn realtime_tick(&mut self) -> anyhow::Result<()> {
         let p = self.ports;
-        p.timer.ack();
-        let due = self.lp.started_ns + (self.lp.k as i64 + 1) * self.lp.period_ns;
+        let due = self.due_ns();
         let late = transport::now_ns() - due;
         let excused = formation_core::plant::excused(due - self.published_ns, self.lp.period_ns);
         self.lp.finish(&p.record, Some(late), excused)?;
         if !self.lp.done {
             self.published_ns = transport::now_ns();
             self.lp.publish(&p.measurement, &p.truth)?;
-            p.timer.fire_at(due + self.lp.period_ns)?;
         }
         Ok(())
     }

@@ -271,12 +271,12 @@ pub fn wait_until_ready(
     timeout: Duration,
 ) -> anyhow::Result<Result<(), StartFailure>> {
     let ws = transport::waitset()?;
-    let g_ready = ws.attach_notification(ready).map_err(transport::err("attach ready"))?;
-    let g_timer = ws.attach_notification(timer).map_err(transport::err("attach timer"))?;
+    let g_ready = transport::attach(&ws, "ready", ready)?;
+    let g_timer = transport::attach(&ws, "timer", timer)?;
     timer.every(Duration::from_millis(20))?;
     let deadline = Instant::now() + timeout;
     let mut failure: Option<StartFailure> = None;
-    let r = transport::wait_and_process(&ws, |id| {
+    let r = transport::wait_and_process(&ws, "waiting for the processes", |id| {
         // `formation/ready` has a notifier per process: iceoryx2 0.10 can leave such a
         // listener NOTIFIED with an empty socket, after which the WaitSet never reports it
         // again (../shared/SPEC.md §9). It is drained on every timer tick too.
@@ -292,8 +292,7 @@ pub fn wait_until_ready(
             }
         }
         if expected.is_empty() || failure.is_some() { CallbackProgression::Stop } else { CallbackProgression::Continue }
-    })
-    .map_err(transport::err("waiting for the processes"))?;
+    })?;
     Ok(match failure {
         Some(f) => Err(f),
         None if !matches!(r, WaitSetRunResult::StopRequest) => Err(StartFailure::Interrupted),

@@ -15,7 +15,7 @@ use crate::process::keep_going;
 use crate::transport::{self, Inlet, Ipc, Reader, Timer, Topic, TransportError};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::prelude::{CallbackProgression, ZeroCopySend};
 use std::fmt::Debug;
 
 /// The newest sample of a topic, kept in its own buffer: [`Latest::refresh`] takes what came
@@ -65,7 +65,7 @@ pub fn trigger<T: Debug + ZeroCopySend + CopyUsed + 'static>(
 /// What a process does at a wake-up.
 pub trait Step {
     /// Reads the inputs, does this wake-up's work, and returns the monotonic time (ns, as
-    /// [`transport::now_ns`]) by which to look again if the trigger stays silent. `now_ns` is
+    /// [`transport::now_ns`]) by which to look again if the triggers stay silent. `now_ns` is
     /// the time of the wake-up.
     fn on_wake(&mut self, now_ns: i64) -> anyhow::Result<i64>;
 }
@@ -73,27 +73,60 @@ pub trait Step {
 /// Runs `step` on the wake-ups of `trigger` (the listener of the step's trigger input, from
 /// [`trigger`]) and of the watch timer until SIGTERM/SIGINT (then `Ok`) or the step's first
 /// error. The first look is at `first_ns`; `what` names the loop in errors.
-pub fn run(what: &str, trigger: &Listener<Ipc>, first_ns: i64, step: &mut impl Step) -> anyhow::Result<()> {
+pub fn run(what: &'static str, trigger: &Listener<Ipc>, first_ns: i64, step: &mut impl Step) -> anyhow::Result<()> {
+    run_on(what, &[trigger], first_ns, step)
+}
+
+/// [`run`] with several triggers (the plant: every robot's commands and the recorder's
+/// progress). Every wake-up drains every trigger, whatever the WaitSet reported: a listener
+/// with many notifiers can be left with its state NOTIFIED and an empty socket by iceoryx2
+/// 0.10 (README, "Lost notifications"; `../shared/SPEC.md` §9), and then only a drain wakes it, so each
+/// is drained at least once per watch period. The watch timer is set again only when the step
+/// asks for another time or it fired: a loop woken many times a tick for the same deadline
+/// (the realtime plant) makes one timer call per tick, not one per wake-up.
+pub fn run_on(
+    what: &'static str,
+    triggers: &[&Listener<Ipc>],
+    first_ns: i64,
+    step: &mut impl Step,
+) -> anyhow::Result<()> {
     let ws = transport::waitset()?;
-    let gt = ws.attach_notification(trigger).map_err(transport::err("attach the trigger"))?;
+    let _guards = triggers.iter().map(|t| transport::attach(&ws, "a trigger", *t)).collect::<Result<Vec<_>, _>>()?;
     let watch = Timer::new()?;
-    let gw = ws.attach_notification(&watch).map_err(transport::err("attach the watch timer"))?;
+    let gw = transport::attach(&ws, "the watch timer", &watch)?;
     watch.fire_at(first_ns)?;
+    let mut armed = first_ns;
     let mut failure = None;
-    transport::wait_and_process(&ws, |id| {
+    transport::wait_and_process(&ws, what, |id| {
         let mut wake = || -> anyhow::Result<()> {
-            if id.has_event_from(&gw) {
+            let fired = id.has_event_from(&gw);
+            if fired {
                 watch.ack();
             }
-            if id.has_event_from(&gt) {
-                trigger.try_wait(|_| {}).map_err(transport::err("drain the trigger"))?;
+            for t in triggers {
+                transport::drain(t, what)?;
             }
             let next = step.on_wake(transport::now_ns())?;
-            watch.fire_at(next)?;
+            if fired || next != armed {
+                watch.fire_at(next)?;
+                armed = next;
+            }
             Ok(())
         };
         keep_going(wake(), &mut failure)
-    })
-    .map_err(transport::err(what))?;
+    })?;
     failure.map_or(Ok(()), Err)
+}
+
+/// Blocks until `listener` is notified (the plant waits so for the launcher's start); `false`
+/// if SIGTERM/SIGINT came first. `what` names the wait in errors.
+pub fn wait_for(what: &'static str, listener: &Listener<Ipc>) -> Result<bool, TransportError> {
+    let ws = transport::waitset()?;
+    let g = transport::attach(&ws, what, listener)?;
+    let mut came = false;
+    transport::wait_and_process(&ws, what, |id| {
+        came = id.has_event_from(&g);
+        if came { CallbackProgression::Stop } else { CallbackProgression::Continue }
+    })?;
+    Ok(came)
 }

@@ -28,14 +28,23 @@
 //! [`Progress`]: crate::messages::Progress
 
 use crate::messages::{CopyUsed, MAX_ROBOTS};
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::notifier::NotifierCreateError;
 use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::service::service_name::ServiceNameError;
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetGuard, WaitSetRunError};
 use nix::sys::time::TimeSpec;
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
 use std::fmt::Debug;
@@ -58,19 +67,40 @@ const EVENT_ID_MAX: usize = 255;
 /// Ports per service: every robot plus plant, sensor, recorder and a few tools.
 const MAX_PORTS: usize = MAX_ROBOTS + 8;
 
-/// A transport failure, naming what was being opened.
+/// A transport failure: one variant per operation, each keeping iceoryx2's own error value
+/// (match on it; never on the text) and naming the topic, event or loop it was for. The names
+/// are built only when an operation fails: the hot paths (loan, send, notify, receive, listen)
+/// allocate nothing when they succeed (`tests/no_alloc.rs`).
 #[derive(Debug, Error)]
 pub enum TransportError {
     /// The run id cannot name files.
     #[error("run id `{0}`: use 1 to 40 characters from A-Z, a-z, 0-9, '-' and '_'")]
     BadRunId(String),
-    /// iceoryx2 refused.
-    #[error("{what}: {detail}")]
-    Iceoryx {
-        /// What was being done.
-        what: String,
+    /// iceoryx2 refused a name (a node's, a file prefix, a root path).
+    #[error("{kind} `{name}`: {error:?}")]
+    Name {
+        /// What the name was for.
+        kind: &'static str,
+        /// The name.
+        name: String,
         /// iceoryx2's error.
-        detail: String,
+        error: SemanticStringError,
+    },
+    /// iceoryx2 refused a service name.
+    #[error("service name `{name}`: {error:?}")]
+    ServiceName {
+        /// The name.
+        name: String,
+        /// iceoryx2's error.
+        error: ServiceNameError,
+    },
+    /// The node could not be created.
+    #[error("create node {name}: {error:?}")]
+    Node {
+        /// The node's name.
+        name: String,
+        /// iceoryx2's error.
+        error: NodeCreationFailure,
     },
     /// The topic's service exists with another payload layout or QoS, or could not be made.
     #[error("open {topic}: {error:?}{}", incompatible_hint(.error, .payload))]
@@ -81,6 +111,54 @@ pub enum TransportError {
         error: PublishSubscribeOpenOrCreateError,
         /// The payload type this process expected.
         payload: &'static str,
+    },
+    /// The event service could not be opened or made.
+    #[error("open event {event}: {error:?}")]
+    OpenEvent {
+        /// The event.
+        event: String,
+        /// iceoryx2's error.
+        error: EventOpenOrCreateError,
+    },
+    /// No publisher could be made on a topic.
+    #[error("publisher of {topic}: {error:?}{}", publisher_hint(.error))]
+    Publisher {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: PublisherCreateError,
+    },
+    /// No subscriber could be made on a topic.
+    #[error("subscriber of {topic}: {error:?}")]
+    Subscriber {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: SubscriberCreateError,
+    },
+    /// No notifier could be made on an event.
+    #[error("notifier of {event}: {error:?}")]
+    Notifier {
+        /// The event.
+        event: String,
+        /// iceoryx2's error.
+        error: NotifierCreateError,
+    },
+    /// No listener could be made on an event.
+    #[error("listener of {event}: {error:?}")]
+    Listener {
+        /// The event.
+        event: String,
+        /// iceoryx2's error.
+        error: ListenerCreateError,
+    },
+    /// A publisher could not connect its new subscribers.
+    #[error("connections of {topic}: {error:?}")]
+    Connections {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: ConnectionFailure,
     },
     /// No sample could be loaned to publish on a topic.
     #[error("loan on {topic}: {error:?}")]
@@ -122,9 +200,39 @@ pub enum TransportError {
         /// iceoryx2's error.
         error: ListenerWaitError,
     },
-    /// The timer failed.
+    /// The WaitSet could not be made.
+    #[error("create WaitSet: {0:?}")]
+    WaitSet(WaitSetCreateError),
+    /// A listener, timer or eventfd could not be attached to a WaitSet.
+    #[error("attach {what} to the WaitSet: {error:?}")]
+    Attach {
+        /// What was attached.
+        what: &'static str,
+        /// iceoryx2's error.
+        error: WaitSetAttachmentError,
+    },
+    /// A WaitSet's wait failed.
+    #[error("{what}: WaitSet wait: {error:?}")]
+    Wait {
+        /// The loop that waited.
+        what: &'static str,
+        /// iceoryx2's error.
+        error: WaitSetRunError,
+    },
+    /// The timer or an eventfd failed.
     #[error("timerfd: {0}")]
     Timer(#[from] nix::Error),
+    /// The run's configuration could not be written as TOML.
+    #[error("encode iceoryx2.toml: {0}")]
+    ConfigToml(#[from] toml::ser::Error),
+    /// A helper thread (the node scan) could not start.
+    #[error("start the {what} thread: {error}")]
+    Thread {
+        /// The thread.
+        what: &'static str,
+        /// The OS's error.
+        error: std::io::Error,
+    },
 }
 
 /// The hint for a service that carries another payload layout under the same type name.
@@ -140,9 +248,14 @@ fn incompatible_hint(error: &PublishSubscribeOpenOrCreateError, payload: &str) -
     }
 }
 
-fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> TransportError {
-    let what = what.into();
-    move |e| TransportError::Iceoryx { what, detail: format!("{e:?}") }
+/// The hint for a topic that already has its one publisher (a robot's command topic).
+fn publisher_hint(error: &PublisherCreateError) -> &'static str {
+    match error {
+        PublisherCreateError::ExceedsMaxSupportedPublishers => {
+            " (the topic has its one publisher already: is another controller driving this robot?)"
+        }
+        _ => "",
+    }
 }
 
 /// A process in a run, for the ready handshake.
@@ -193,9 +306,13 @@ pub fn root_dir(run_id: &str) -> PathBuf {
 pub fn config(run_id: &str) -> Result<Config, TransportError> {
     check_run_id(run_id)?;
     let mut c = Config::default();
-    c.global.prefix = FileName::new(prefix(run_id).as_bytes()).map_err(iox("prefix"))?;
+    let pre = prefix(run_id);
+    c.global.prefix =
+        FileName::new(pre.as_bytes()).map_err(|error| TransportError::Name { kind: "prefix", name: pre, error })?;
     let root = format!("{}/", root_dir(run_id).display());
-    c.global.set_root_path(&Path::new(root.as_bytes()).map_err(iox("root path"))?);
+    let path =
+        Path::new(root.as_bytes()).map_err(|error| TransportError::Name { kind: "root path", name: root, error })?;
+    c.global.set_root_path(&path);
     Ok(c)
 }
 
@@ -238,8 +355,13 @@ pub fn remove_namespace(run_id: &str) -> std::io::Result<usize> {
 
 /// A node of a run.
 pub fn node(config: &Config, name: &str) -> Result<Node<Ipc>, TransportError> {
-    let n = NodeName::new(name).map_err(iox(format!("node name {name}")))?;
-    NodeBuilder::new().name(&n).config(config).create::<Ipc>().map_err(iox(format!("create node {name}")))
+    let n =
+        NodeName::new(name).map_err(|error| TransportError::Name { kind: "node name", name: name.into(), error })?;
+    NodeBuilder::new()
+        .name(&n)
+        .config(config)
+        .create::<Ipc>()
+        .map_err(|error| TransportError::Node { name: name.into(), error })
 }
 
 /// The topics of a run and their QoS.
@@ -299,7 +421,7 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     topic: &Topic,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
     let name = topic.name();
-    let sn = ServiceName::new(&name).map_err(iox(format!("service name {name}")))?;
+    let sn = service_name(&name)?;
     node.service_builder(&sn)
         .publish_subscribe::<T>()
         .max_publishers(1)
@@ -314,7 +436,7 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
 
 /// Opens (or creates) the event service `name` with the project's QoS.
 pub fn open_event(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, TransportError> {
-    let sn = ServiceName::new(name).map_err(iox(format!("service name {name}")))?;
+    let sn = service_name(name)?;
     node.service_builder(&sn)
         .event()
         .max_notifiers(MAX_PORTS)
@@ -322,7 +444,11 @@ pub fn open_event(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc
         .max_nodes(MAX_PORTS)
         .event_id_max_value(EVENT_ID_MAX)
         .open_or_create()
-        .map_err(iox(format!("open event {name}")))
+        .map_err(|error| TransportError::OpenEvent { event: name.into(), error })
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|error| TransportError::ServiceName { name: name.into(), error })
 }
 
 /// The names of the events that are not a topic's own.
@@ -349,9 +475,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
         let name = topic.name();
         let factory = open_topic::<T>(node, topic)?;
-        let publisher = factory.publisher_builder().create().map_err(iox(format!("publisher of {name}")))?;
-        let notifier =
-            open_event(node, &name)?.notifier_builder().create().map_err(iox(format!("notifier of {name}")))?;
+        let publisher = factory
+            .publisher_builder()
+            .create()
+            .map_err(|error| TransportError::Publisher { topic: name.clone(), error })?;
+        let notifier = notifier(node, &name)?;
         Ok(Self { publisher, factory, notifier, name })
     }
 
@@ -373,7 +501,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     /// by a dead sensor) gets the sample it needs now, not at the next send.
     pub fn update_connections(&self) -> Result<(), TransportError> {
         use iceoryx2::port::update_connections::UpdateConnections;
-        self.publisher.update_connections().map_err(iox(format!("connections of {}", self.name)))
+        self.publisher
+            .update_connections()
+            .map_err(|error| TransportError::Connections { topic: self.name.clone(), error })
     }
 
     /// Sends without notifying.
@@ -400,7 +530,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
         let subscriber = open_topic::<T>(node, topic)?
             .subscriber_builder()
             .create()
-            .map_err(iox(format!("subscriber of {name}")))?;
+            .map_err(|error| TransportError::Subscriber { topic: name.clone(), error })?;
         Ok(Self { subscriber, name })
     }
 
@@ -443,10 +573,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     /// Subscribes to `topic` and listens to its event.
     pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
         let reader = Reader::open(node, topic)?;
-        let listener = open_event(node, &reader.name)?
-            .listener_builder()
-            .create()
-            .map_err(iox(format!("listener of {}", reader.name)))?;
+        let listener = listener(node, &reader.name)?;
         Ok(Self { reader, listener })
     }
 
@@ -479,12 +606,18 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
 
 /// A notifier on one of the [`events`].
 pub fn notifier(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, TransportError> {
-    open_event(node, name)?.notifier_builder().create().map_err(iox(format!("notifier of {name}")))
+    open_event(node, name)?
+        .notifier_builder()
+        .create()
+        .map_err(|error| TransportError::Notifier { event: name.into(), error })
 }
 
 /// A listener on one of the [`events`].
 pub fn listener(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::listener::Listener<Ipc>, TransportError> {
-    open_event(node, name)?.listener_builder().create().map_err(iox(format!("listener of {name}")))
+    open_event(node, name)?
+        .listener_builder()
+        .create()
+        .map_err(|error| TransportError::Listener { event: name.into(), error })
 }
 
 /// A timerfd on CLOCK_MONOTONIC that a WaitSet can wait on (SPEC §9: `attach_interval` rounds
@@ -610,7 +743,7 @@ impl CommandOutlet {
         let publisher = open_topic::<crate::messages::CommandWire>(node, &topic)?
             .publisher_builder()
             .create()
-            .map_err(iox(format!("publisher of {tn} (is another controller already driving {name}?)")))?;
+            .map_err(|error| TransportError::Publisher { topic: tn.clone(), error })?;
         let notifier = notifier(node, events::COMMANDS)?;
         Ok(Self { publisher, notifier, id: EventId::new(index), name: tn })
     }
@@ -637,33 +770,41 @@ pub fn command_subscriber(
     open_topic::<crate::messages::CommandWire>(node, &topic)?
         .subscriber_builder()
         .create()
-        .map_err(iox(format!("subscriber of {tn}")))
+        .map_err(|error| TransportError::Subscriber { topic: tn, error })
 }
 
 /// Announces on `formation/ready` that `role`'s ports are all open.
 pub fn announce_ready(node: &Node<Ipc>, role: Role) -> Result<(), TransportError> {
     notifier(node, events::READY)?
         .notify_with_custom_event_id(ready_id(role))
-        .map_err(iox(format!("notify {}", events::READY)))?;
+        .map_err(|error| TransportError::Notify { topic: events::READY.into(), error })?;
     Ok(())
 }
 
 /// A WaitSet with the project's settings (SIGINT/SIGTERM end `wait_and_process`).
 pub fn waitset() -> Result<WaitSet<Ipc>, TransportError> {
-    WaitSetBuilder::new().create::<Ipc>().map_err(iox("create WaitSet"))
+    WaitSetBuilder::new().create::<Ipc>().map_err(TransportError::WaitSet)
 }
 
-/// Maps an iceoryx2 error into a [`TransportError`] naming `what`.
-pub fn err<E: Debug>(what: &str) -> impl FnOnce(E) -> TransportError + '_ {
-    move |e| TransportError::Iceoryx { what: what.to_string(), detail: format!("{e:?}") }
+/// Attaches `x` (a listener, [`Timer`] or [`Wakeup`]) to `ws`; `what` names it in the error.
+pub fn attach<'ws, 'a, T: SynchronousMultiplexing + Debug + ?Sized>(
+    ws: &'ws WaitSet<Ipc>,
+    what: &'static str,
+    x: &'a T,
+) -> Result<WaitSetGuard<'ws, 'a, Ipc>, TransportError> {
+    ws.attach_notification(x).map_err(|error| TransportError::Attach { what, error })
+}
+
+/// Takes every pending notification of `listener` (of the event or topic `name`).
+pub fn drain(listener: &iceoryx2::port::listener::Listener<Ipc>, name: &str) -> Result<(), TransportError> {
+    listener.try_wait(|_| {}).map(|_| ()).map_err(|error| TransportError::Listen { topic: name.into(), error })
 }
 
 /// The run's iceoryx2 configuration as an `iceoryx2.toml`, for the stock `iox2` tools: written
 /// to `<run dir>/config/iceoryx2.toml`, where `iox2` looks first when started in the run dir.
 pub fn config_toml(run_id: &str) -> Result<String, TransportError> {
     let c = config(run_id)?;
-    toml::to_string(&c)
-        .map_err(|e| TransportError::Iceoryx { what: "encode iceoryx2.toml".into(), detail: e.to_string() })
+    Ok(toml::to_string(&c)?)
 }
 
 /// Finds the run's dead nodes (processes that died without cleaning up), removes their stale
@@ -717,7 +858,7 @@ impl DeadNodeScan {
                     }
                 }
             })
-            .map_err(|e| TransportError::Iceoryx { what: "start the node scan".into(), detail: e.to_string() })?;
+            .map_err(|error| TransportError::Thread { what: "node scan", error })?;
         Ok(Self { found, stop })
     }
 
@@ -736,13 +877,15 @@ impl DeadNodeScan {
 /// process that is stopped (SIGSTOP) and continued (SIGCONT) gets EINTR there although nobody
 /// asked it to stop: without this, a hung-then-resumed controller would quit. A spurious
 /// interrupt (no SIGINT/SIGTERM recorded by iceoryx2's handler) just waits again.
+/// `what` names the loop in the error.
 pub fn wait_and_process<F: FnMut(WaitSetAttachmentId<Ipc>) -> CallbackProgression>(
     ws: &WaitSet<Ipc>,
+    what: &'static str,
     mut f: F,
 ) -> Result<iceoryx2::waitset::WaitSetRunResult, TransportError> {
     use iceoryx2::waitset::WaitSetRunResult;
     loop {
-        let r = ws.wait_and_process(&mut f).map_err(iox("WaitSet wait"))?;
+        let r = ws.wait_and_process(&mut f).map_err(|error| TransportError::Wait { what, error })?;
         if r == WaitSetRunResult::Interrupt && !iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
             continue;
         }
