@@ -6,7 +6,8 @@ use crate::procs::{self, Children, StartFailure};
 use crate::roles::{RoleKind, robot_names};
 use anyhow::{Context, bail};
 use formation_ipc::messages::{LeaderEvents, Progress, Record};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, TransportError, events, ready_id};
+use formation_ipc::ports::RecorderPorts;
+use formation_ipc::transport::{self, Role, TransportError, events, ready_id};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::path::Path;
@@ -118,12 +119,7 @@ fn record(
     let cpu0 = procs::thread_cpu_s()?;
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
-    let records = Inlet::<Record>::open(&node, &Topic::Record)?;
-    let leader_events = Inlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
-    let progress = Outlet::<Progress>::open(&node, &Topic::Progress)?;
-    let ready = transport::listener(&node, events::READY)?;
-    let start = transport::notifier(&node, events::START)?;
-    let timer = Timer::new()?;
+    let RecorderPorts { records, leader_events, progress, ready, start, timer } = RecorderPorts::open(&node)?;
     let latency_path = std::env::temp_dir().join(format!("formation-bench-{run_id}-latency.json"));
     let _latency_file = TempFile(latency_path.clone());
 

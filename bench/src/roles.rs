@@ -10,12 +10,10 @@
 
 use anyhow::Context;
 use formation_ipc::harness::{self, Latest, Step};
-use formation_ipc::messages::{
-    CommandWire, LeaderEvents, LeaderState, Measurement, Progress, Record, RecordRow, Scan, Truth,
-};
+use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Record, RecordRow, Scan, Truth};
+use formation_ipc::ports::PlantPorts;
 use formation_ipc::transport::{
-    self, CommandOutlet, Inlet, Ipc, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready,
-    command_subscriber, events,
+    self, CommandOutlet, Ipc, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready, events,
 };
 
 /// What a role process is told on its command line.
@@ -154,19 +152,9 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     let robots = a.followers + 1;
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "plant")?;
-    let measurement = Outlet::<Measurement>::open(&node, &Topic::Measurement)?;
-    let truth = Outlet::<Truth>::open(&node, &Topic::Truth)?;
-    let record = Outlet::<Record>::open(&node, &Topic::Record)?;
-    let progress = Inlet::<Progress>::open(&node, &Topic::Progress)?;
-    let subs = robot_names(a.followers)
-        .iter()
-        .map(|n| command_subscriber(&node, n))
-        .collect::<Result<Vec<_>, _>>()
-        .context("opening the command services")?;
-    let commands = transport::listener(&node, events::COMMANDS)?;
-    let start = transport::listener(&node, events::START)?;
+    let ports = PlantPorts::open(&node, &robot_names(a.followers))?;
     announce_ready(&node, Role::Plant)?;
-    if !harness::wait_for("start", &start)? {
+    if !harness::wait_for("start", &ports.start)? {
         return Ok(());
     }
     let lp = PlantLoop {
@@ -183,23 +171,18 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     };
     // Loop-closure latency, measured as in `plant --latency-histogram`.
     let latency = a.latency_file.as_ref().map(|_| formation_ipc::latency::Latency::new());
-    let (progress, progress_events) = progress.split();
     let mut role = PlantRole {
         lp,
-        measurement,
-        truth,
-        record,
-        progress,
-        subs,
+        ports: &ports,
         latency,
         latency_file: a.latency_file.clone(),
         published_ns: transport::now_ns(),
         latency_tick: None,
     };
-    role.lp.publish(&role.measurement, &role.truth)?;
+    role.lp.publish(&ports.measurement, &ports.truth)?;
     // The real plant's loop: woken by the commands and the progress, each drained at every
     // wake-up, and its 20 ms watchdog (iceoryx2 0.10 can lose a notification under load).
-    let r = harness::run_on("plant loop", &[&commands, &progress_events], role.watchdog(), &mut role);
+    let r = harness::run_on("plant loop", &[&ports.wakes, &ports.progress.listener], &[], role.watchdog(), &mut role);
     let lp = &role.lp;
     if !lp.done {
         let commands: Vec<Option<u64>> = lp.latest.iter().map(|c| c.map(|c| c.tick)).collect();
@@ -215,46 +198,42 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
 
 /// The plant role's step: the real plant's lockstep step minus eq. (1), the noise and the node
 /// scan.
-struct PlantRole {
+struct PlantRole<'a> {
     lp: PlantLoop,
-    measurement: Outlet<Measurement>,
-    truth: Outlet<Truth>,
-    record: Outlet<Record>,
-    progress: transport::Reader<Progress>,
-    subs: Vec<iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>>,
+    ports: &'a PlantPorts,
     latency: Option<formation_ipc::latency::Latency>,
     latency_file: Option<std::path::PathBuf>,
     published_ns: i64,
     latency_tick: Option<u64>,
 }
 
-impl PlantRole {
+impl PlantRole<'_> {
     /// The real plant's watchdog period, from now.
     fn watchdog(&self) -> i64 {
         transport::now_ns() + PLANT_WATCHDOG_NS
     }
 }
 
-impl Step for PlantRole {
+impl Step for PlantRole<'_> {
     fn on_wake(&mut self, now: i64) -> anyhow::Result<i64> {
-        let lp = &mut self.lp;
-        self.progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
+        let (lp, p) = (&mut self.lp, self.ports);
+        p.progress.for_each(|p| lp.recorded = Some(lp.recorded.map_or(p.tick, |r| r.max(p.tick))))?;
         if lp.done {
             return Ok(now + PLANT_WATCHDOG_NS);
         }
-        lp.poll(&self.subs)?;
+        lp.poll(&p.commands)?;
         if let Some(h) = self.latency.as_mut() {
             if lp.have_all() && self.latency_tick != Some(lp.k) {
                 h.record_ns(transport::now_ns() - self.published_ns);
                 self.latency_tick = Some(lp.k);
             }
         }
-        let recorder = self.record.subscribers() > 0;
+        let recorder = p.record.subscribers() > 0;
         while !lp.done && lp.have_all() && (!recorder || lp.window_open()) {
-            lp.finish(&self.record)?;
+            lp.finish(&p.record)?;
             if !lp.done {
                 self.published_ns = transport::now_ns();
-                lp.publish(&self.measurement, &self.truth)?;
+                lp.publish(&p.measurement, &p.truth)?;
             }
         }
         if let (true, Some(path)) = (lp.done, &self.latency_file) {

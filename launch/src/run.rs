@@ -5,7 +5,8 @@ use formation_core::faults::{CRASH_LOOP_BACKOFF_MS, Fault, FaultAction, FaultKin
 use formation_core::scenario::Scenario;
 use formation_ipc::children::{Children, StartFailure, wait_until_ready};
 use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Timer, Topic, TransportError, events, ready_id};
+use formation_ipc::ports::RecorderPorts;
+use formation_ipc::transport::{self, Role, Timer, TransportError, events, ready_id};
 use formation_log::flightlog::{
     CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
 };
@@ -352,12 +353,7 @@ fn record_run(
 ) -> anyhow::Result<RunOutcome> {
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
-    let records = Inlet::<Record>::open(&node, &Topic::Record)?;
-    let leader_events = Inlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
-    let progress = Outlet::<Progress>::open(&node, &Topic::Progress)?;
-    let ready = transport::listener(&node, events::READY)?;
-    let start = transport::notifier(&node, events::START)?;
-    let timer = Timer::new()?;
+    let RecorderPorts { records, leader_events, progress, ready, start, timer } = RecorderPorts::open(&node)?;
 
     let names = scenario.robot_names();
     let common = |extra: &[String]| -> Vec<String> {

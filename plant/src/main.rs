@@ -2,12 +2,12 @@
 //! each robot's measurement (and the truth for the sensor), applies each robot's latest command,
 //! and records every tick for the launcher's flight log.
 
-use anyhow::Context;
 use clap::Parser;
+use formation_core::scenario::TimingMode;
 use formation_ipc::harness;
-use formation_ipc::messages::{MAX_ROBOTS, Measurement, Progress, Record, Truth};
+use formation_ipc::messages::MAX_ROBOTS;
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, Inlet, Outlet, Role, Topic, announce_ready, command_subscriber, events};
+use formation_ipc::transport::{self, Role, announce_ready};
 use std::process::ExitCode;
 
 /// The plant of a formation run.
@@ -46,8 +46,9 @@ struct Args {
 mod tick;
 mod wake;
 
+use formation_ipc::ports::PlantPorts as Ports;
 use tick::Loop;
-use wake::{Ports, Wake};
+use wake::Wake;
 
 fn main() -> ExitCode {
     let args = Args::parse();
@@ -60,29 +61,24 @@ fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(scenario.followers.len() < MAX_ROBOTS, "too many robots");
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "plant")?;
-    let measurement = Outlet::<Measurement>::open(&node, &Topic::Measurement)?;
-    let truth = Outlet::<Truth>::open(&node, &Topic::Truth)?;
-    let record = Outlet::<Record>::open(&node, &Topic::Record)?;
-    let progress = Inlet::<Progress>::open(&node, &Topic::Progress)?;
-    let subs = scenario
-        .robot_names()
-        .iter()
-        .map(|n| command_subscriber(&node, n))
-        .collect::<Result<Vec<_>, _>>()
-        .context("opening the command services")?;
-    let commands = transport::listener(&node, events::COMMANDS)?;
-    let start = transport::listener(&node, events::START)?;
+    let ports = Ports::open(&node, &scenario.robot_names())?;
     announce_ready(&node, Role::Plant)?;
-    if !args.no_wait && args.resume_from.is_none() && !harness::wait_for("start", &start)? {
+    if !args.no_wait && args.resume_from.is_none() && !harness::wait_for("start", &ports.start)? {
         return Ok(()); // terminated before the start
     }
-
     let mut lp = Loop::new(&scenario);
     if let Some(log) = &args.resume_from {
         lp.resume_from(log)?;
     }
-    let ports = Ports { measurement, truth, record, progress, subs, commands };
     let mut wake = Wake::start(lp, &ports, &config, args.latency_histogram.as_deref())?;
     let first = wake.next_ns();
-    harness::run_on("plant loop", &[&ports.commands, &ports.progress.listener], first, &mut wake)
+    // A lockstep tick goes when its last command is in, so every command (and the recorder's
+    // progress, which opens the window) wakes the plant. A realtime tick goes at its deadline
+    // whatever came: then the plant reads the commands only at its deadlines, N + 1 wake-ups a
+    // tick fewer, and only drains their listeners. `--latency-histogram` times the last
+    // command's arrival, so it keeps them waking the plant.
+    let inputs = [&ports.wakes, &ports.progress.listener];
+    let listen = scenario.timing.mode == TimingMode::Lockstep || args.latency_histogram.is_some();
+    let (triggers, drained): (&[_], &[_]) = if listen { (&inputs, &[]) } else { (&[], &inputs) };
+    harness::run_on("plant loop", triggers, drained, first, &mut wake)
 }

@@ -7,23 +7,9 @@ use crate::tick::{Loop, NODE_SCAN, WATCHDOG};
 use formation_core::scenario::TimingMode;
 use formation_ipc::harness::Step;
 use formation_ipc::latency::Latency;
-use formation_ipc::messages::{CommandWire, Measurement, Progress, Record, Truth};
-use formation_ipc::transport::{self, Inlet, Ipc, Outlet};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::subscriber::Subscriber;
+use formation_ipc::ports::PlantPorts as Ports;
+use formation_ipc::transport;
 use std::path::Path;
-
-/// The plant's ports.
-pub(crate) struct Ports {
-    pub(crate) measurement: Outlet<Measurement>,
-    pub(crate) truth: Outlet<Truth>,
-    pub(crate) record: Outlet<Record>,
-    pub(crate) progress: Inlet<Progress>,
-    /// Each robot's command, in robot order.
-    pub(crate) subs: Vec<Subscriber<Ipc, CommandWire, ()>>,
-    /// Any robot's command came.
-    pub(crate) commands: Listener<Ipc>,
-}
 
 /// The wait loop's state besides the tick's: the node scan and `--latency-histogram`.
 pub(crate) struct Wake<'a> {
@@ -101,7 +87,7 @@ impl Wake<'_> {
     /// The commands, then the ticks they allow (lockstep) or the one that is due (realtime).
     fn tick(&mut self, now_ns: i64) -> anyhow::Result<()> {
         let p = self.ports;
-        self.lp.poll(&p.subs)?;
+        self.lp.poll(&p.commands)?;
         if let Some(h) = self.latency.as_mut() {
             if self.lp.have_all() && self.latency_tick != Some(self.lp.k) {
                 h.record_ns(transport::now_ns() - self.published_ns);

@@ -74,11 +74,13 @@ pub trait Step {
 /// [`trigger`]) and of the watch timer until SIGTERM/SIGINT (then `Ok`) or the step's first
 /// error. The first look is at `first_ns`; `what` names the loop in errors.
 pub fn run(what: &'static str, trigger: &Listener<Ipc>, first_ns: i64, step: &mut impl Step) -> anyhow::Result<()> {
-    run_on(what, &[trigger], first_ns, step)
+    run_on(what, &[trigger], &[], first_ns, step)
 }
 
-/// [`run`] with several triggers (the plant: every robot's commands and the recorder's
-/// progress). Every wake-up drains every trigger, whatever the WaitSet reported: a listener
+/// [`run`] with several triggers (the lockstep plant: every robot's commands and the recorder's
+/// progress), and listeners that never wake the loop but are drained at every wake-up like the
+/// triggers (`drained`: the realtime plant's, which ticks on its deadline whatever came). Every
+/// wake-up drains every trigger, whatever the WaitSet reported: a listener
 /// with many notifiers can be left with its state NOTIFIED and an empty socket by iceoryx2
 /// 0.10 (README, "Lost notifications"; `../shared/SPEC.md` §9), and then only a drain wakes it, so each
 /// is drained at least once per watch period. The watch timer is set again only when the step
@@ -87,6 +89,7 @@ pub fn run(what: &'static str, trigger: &Listener<Ipc>, first_ns: i64, step: &mu
 pub fn run_on(
     what: &'static str,
     triggers: &[&Listener<Ipc>],
+    drained: &[&Listener<Ipc>],
     first_ns: i64,
     step: &mut impl Step,
 ) -> anyhow::Result<()> {
@@ -103,7 +106,7 @@ pub fn run_on(
             if fired {
                 watch.ack();
             }
-            for t in triggers {
+            for t in triggers.iter().chain(drained) {
                 transport::drain(t, what)?;
             }
             let next = step.on_wake(transport::now_ns())?;

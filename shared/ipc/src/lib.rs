@@ -9,13 +9,15 @@
 //! - [`remote`]: the envelope a bridge sends between hosts.
 //! - [`routes`]: which topics each host's bridge carries.
 //! - [`children`]: child processes always reaped, and the wait until each joined the run.
-//! - [`harness`]: the loop of every input-driven process: one trigger, one watch timer.
+//! - [`harness`]: the loop every process runs on: its triggers, one watch timer.
+//! - [`ports`]: the port sets the plant and the recorder join a run with.
 //! - [`latency`]: the chain latency histogram of `formation bench --latency`.
 
 pub mod children;
 pub mod harness;
 pub mod latency;
 pub mod messages;
+pub mod ports;
 pub mod process;
 pub mod remote;
 pub mod routes;

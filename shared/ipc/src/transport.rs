@@ -252,7 +252,7 @@ fn incompatible_hint(error: &PublishSubscribeOpenOrCreateError, payload: &str) -
 fn publisher_hint(error: &PublisherCreateError) -> &'static str {
     match error {
         PublisherCreateError::ExceedsMaxSupportedPublishers => {
-            " (the topic has its one publisher already: is another controller driving this robot?)"
+            " (the topic has its one publisher: is another controller already driving this robot?)"
         }
         _ => "",
     }
