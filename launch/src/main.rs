@@ -1,6 +1,7 @@
 //! `formation`: the command users type. Runs scenarios as processes over iceoryx2 (`run`) or in
 //! one process (`sim`), reads flight logs back (`export`), draws a run's figures (`plot`), lists
-//! and prints the embedded scenarios (`scenarios`).
+//! and prints the embedded scenarios (`scenarios`), shows a running one in the terminal (`top`)
+//! or serves it to Foxglove (`view`).
 
 mod export;
 mod mcap_export;
@@ -9,6 +10,8 @@ mod progress;
 mod report;
 mod run;
 mod top;
+mod view;
+mod viz;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -79,6 +82,13 @@ enum Command {
         /// default a fresh one.
         #[arg(long, value_name = "ID")]
         run_id: Option<String>,
+        /// Also start `formation view` beside the run (supervised by the launcher; the run does
+        /// not depend on it): open ws://127.0.0.1:8765 (or --listen) in Foxglove.
+        #[arg(long)]
+        view: bool,
+        /// Where the viewer of --view listens (IP:PORT).
+        #[arg(long, value_name = "ADDR", default_value = view::DEFAULT_LISTEN, requires = "view")]
+        listen: String,
     },
     /// Read a flight log back: as trajectory.csv and summary.json in a directory, or as JSON.
     ///
@@ -93,8 +103,8 @@ enum Command {
         /// Write the whole log as one JSON document.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
-        /// Write an MCAP file for Foxglove (JSON channels: poses, estimates, commands, shape,
-        /// IOAA events, obstacles; log time = run time).
+        /// Write an MCAP file for Foxglove with the channels `formation view` serves (scene,
+        /// transforms, poses, plottable robot states, shape, events; log time = run time).
         #[arg(long, value_name = "FILE")]
         mcap: Option<PathBuf>,
     },
@@ -169,6 +179,26 @@ enum Command {
         /// Print one text frame after watching this many seconds, and exit (for scripts).
         #[arg(long, value_name = "S")]
         once: Option<f64>,
+    },
+    /// Serve a running system to Foxglove, live, over the Foxglove WebSocket protocol: a 3D
+    /// scene (robots coloured by state, estimates, slots, the formation polygon, obstacles with
+    /// their d_s and d_r + d_s discs), transforms and poses per robot, plottable per-robot
+    /// values (formation deviation, estimation error, command) and IOAA and state events.
+    ///
+    /// Like `top` it subscribes to the run's services and never publishes, so the run does not
+    /// notice it or a client that comes and goes. In Foxglove: Open connection, Foxglove
+    /// WebSocket, ws://127.0.0.1:8765; the layout is launch/foxglove-layout.json. It ends with
+    /// the run, or on Ctrl-C.
+    View {
+        /// The run id (the only running one if omitted).
+        run_id: Option<String>,
+        /// Where to listen (IP:PORT).
+        #[arg(long, value_name = "ADDR", default_value = view::DEFAULT_LISTEN)]
+        listen: String,
+        /// The run's scenario.toml (default runs/RUN_ID/scenario.toml, where `formation run`
+        /// writes it without --out).
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<PathBuf>,
     },
     /// Run a scenario in this one process and write trajectory.csv, summary.json,
     /// scenario.toml and the figures (see `plot`).
@@ -289,7 +319,20 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scenario, mode, out, set, inject, startup_timeout, quiet, no_plots, host, run_id } => {
+        Command::Run {
+            scenario,
+            mode,
+            out,
+            set,
+            inject,
+            startup_timeout,
+            quiet,
+            no_plots,
+            host,
+            run_id,
+            view,
+            listen,
+        } => {
             let mut s = Scenario::load(&scenario, &set).map_err(BadInput::from)?;
             if !inject.is_empty() {
                 s.supervision.inject.extend(inject.iter().cloned());
@@ -319,6 +362,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if !(startup_timeout.is_finite() && startup_timeout > 0.0) {
                 return Err(BadInput(format!("--startup-timeout {startup_timeout}: must be > 0")).into());
             }
+            let view = if view {
+                let addr = view::parse_listen(&listen).map_err(|e| BadInput(e.to_string()))?;
+                view::check_listen(addr).map_err(|e| BadInput(e.to_string()))?;
+                Some(addr)
+            } else {
+                None
+            };
             let outcome = run::run(run::RunOptions {
                 scenario: s,
                 out,
@@ -326,6 +376,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 quiet,
                 host,
                 run_id,
+                view,
             })?;
             if !no_plots && outcome.recorded {
                 draw_figures(&outcome.dir, quiet);
@@ -432,6 +483,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let id = top::pick_run(run_id.as_deref()).map_err(|e| BadInput(format!("{e:#}")))?;
             let once = once.map(|s| std::time::Duration::from_secs_f64(s.clamp(0.0, 3600.0)));
             top::top(&id, once)
+        }
+        Command::View { run_id, listen, scenario } => {
+            let listen = view::parse_listen(&listen).map_err(|e| BadInput(e.to_string()))?;
+            view::check_listen(listen).map_err(|e| BadInput(e.to_string()))?;
+            let run_id = top::pick_run(run_id.as_deref()).map_err(|e| BadInput(format!("{e:#}")))?;
+            let path = scenario.unwrap_or_else(|| view::default_scenario_path(&run_id));
+            let path_text = path.display().to_string();
+            if !path.exists() {
+                return Err(BadInput(format!(
+                    "{path_text}: no such file: give the run's scenario with --scenario RUN_DIR/scenario.toml"
+                ))
+                .into());
+            }
+            let scenario = Scenario::load(&path_text, &[]).map_err(BadInput::from)?;
+            view::view(&view::ViewOptions { run_id, scenario, listen }).map_err(|e| {
+                if e.downcast_ref::<view::ListenError>().is_some() { BadInput(format!("{e:#}")).into() } else { e }
+            })
         }
         Command::Sim { scenario, out, set, quiet, no_plots } => sim(&scenario, &out, &set, quiet, no_plots),
         Command::Plot { run_dir, out, format } => {

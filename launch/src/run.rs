@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub host: Option<String>,
     /// The run id; a fresh one if none.
     pub run_id: Option<String>,
+    /// Start `formation view` listening here beside the run (the main host only).
+    pub view: Option<std::net::SocketAddr>,
 }
 
 /// A run that completed.
@@ -320,7 +322,14 @@ pub fn run(opts: RunOptions) -> anyhow::Result<RunOutcome> {
     std::fs::create_dir_all(dir.join("config")).context("creating config/")?;
     std::fs::write(dir.join("config").join("iceoryx2.toml"), transport::config_toml(&run_id)?)
         .context("writing config/iceoryx2.toml")?;
-    let result = record_run(&scenario, &run_id, &dir, &scenario_path, opts.startup_timeout, opts.quiet, place.as_ref());
+    let result = record_run(
+        &scenario,
+        &run_id,
+        &dir,
+        &scenario_path,
+        Settings { startup_timeout: opts.startup_timeout, quiet: opts.quiet, view: opts.view },
+        place.as_ref(),
+    );
     // Whatever happened, the namespace goes (the children are reaped by now).
     let cleanup = transport::remove_namespace(&run_id);
     let outcome = result?;
@@ -341,15 +350,27 @@ pub struct Placement {
     pub main: bool,
 }
 
+/// How `record_run` starts and reports.
+#[derive(Debug, Clone, Copy)]
+struct Settings {
+    startup_timeout: Duration,
+    quiet: bool,
+    view: Option<std::net::SocketAddr>,
+}
+
+/// The name of the viewer among the launcher's children: not part of the run (no fault, no
+/// restart, the run goes on without it).
+const VIEWER: &str = "view";
+
 fn record_run(
     scenario: &Scenario,
     run_id: &str,
     dir: &Path,
     scenario_path: &Path,
-    startup_timeout: Duration,
-    quiet: bool,
+    settings: Settings,
     place: Option<&Placement>,
 ) -> anyhow::Result<RunOutcome> {
+    let Settings { startup_timeout, quiet, view } = settings;
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
     let records = Inlet::<Record>::open(&node, &Topic::Record)?;
@@ -479,6 +500,13 @@ fn record_run(
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_millis() as u64),
     };
+    if let Some(addr) = view {
+        // Started once every process is up, before the first tick; it attaches like `top`.
+        let args = ["view", run_id, "--scenario", &scenario_path.display().to_string(), "--listen", &addr.to_string()]
+            .map(String::from);
+        let exe = std::env::current_exe().context("locating the formation binary")?;
+        children.spawn(VIEWER, &exe, &args)?;
+    }
     let log_path = dir.join("flight.log");
     let log = LogWriter::create(&log_path, &header).with_context(|| format!("creating {}", log_path.display()))?;
     let mut rec =
@@ -526,6 +554,10 @@ fn record_run(
                 timer.ack();
                 let now_t = rec.last_tick.map_or(0.0, |k| scenario.time(k));
                 while let Some((name, st)) = children.exited() {
+                    if name == VIEWER {
+                        tracing::warn!("t = {now_t:.2} s: the viewer ended ({st}); the run goes on without it");
+                        continue;
+                    }
                     sup.exited(&name, st, now_t)?;
                 }
                 sup.inject(now_t, &children);
