@@ -113,6 +113,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let mut rows: Vec<RowRecord> = Vec::new();
     let mut status: Vec<u8> = Vec::new();
     let mut last_tick: Option<u64> = None;
+    let mut read = 0u64;
     let mut ended = false;
     let mut failure = None;
     // Reads what came since the last wake-up; returns whether the run has ended.
@@ -137,6 +138,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
             // gives the per-tick channels.
             err = channels.tick(&k).err();
             last_tick = Some(buf.tick);
+            read += 1;
             ended |= buf.flags & Record::LAST != 0;
             newest = Some(buf.tick);
         })?;
@@ -159,6 +161,11 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
         }
     });
     server.stop().wait_blocking();
+    eprintln!(
+        "formation view: {read} records of run {} read, the last of tick {}",
+        opts.run_id,
+        last_tick.map_or("-".to_string(), |k| k.to_string())
+    );
     let r = result?;
     if let Some(e) = failure {
         return Err(e);
