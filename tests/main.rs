@@ -11,3 +11,4 @@ mod mcap_export;
 mod plot;
 mod run;
 mod util;
+mod view;
