@@ -10,5 +10,6 @@ mod hosts;
 mod mcap_export;
 mod plot;
 mod run;
+mod top;
 mod util;
 mod view;

@@ -169,7 +169,8 @@ enum Command {
         quiet: bool,
     },
     /// Watch a running system: each robot's state (alive / lost / gone), pose, formation error,
-    /// command, deadline misses and rejected commands, the IOAA mode and φ/l, the tick rate.
+    /// command, deadline misses and rejected commands, restarts seen while watching (a new node
+    /// under a known name), the IOAA mode and φ/l, the tick rate.
     ///
     /// It subscribes to the run's services (never publishes), so the 100 Hz loop does not notice
     /// it. Quit with q or Ctrl-C; the terminal is restored.

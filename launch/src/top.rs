@@ -35,6 +35,8 @@ pub struct TopState {
     pub lost_ticks: Vec<u64>,
     /// Processes whose node is alive (by name).
     pub alive: Vec<String>,
+    /// Per process name: restarts seen while watching (a new node under a name seen before).
+    pub restarts: std::collections::BTreeMap<String, u64>,
 }
 
 impl TopState {
@@ -62,9 +64,14 @@ pub fn render(f: &mut Frame, s: &TopState) {
             .areas(f.area());
     let (tick, t) = s.record.as_ref().map_or((0, 0.0), |r| (r.tick, r.tick as f64 * 0.01));
     let mode = s.leader.as_ref().map_or("-".to_string(), |l| IoaaMode(l.mode).to_string());
-    let procs = ["plant", "sensor"]
-        .iter()
-        .map(|p| format!("{p}: {}", if s.alive.iter().any(|a| a == p) { "alive" } else { "gone" }));
+    let restarts = |p: &str| s.restarts.get(p).copied().unwrap_or(0);
+    let procs = ["plant", "sensor"].iter().map(|p| {
+        let state = if s.alive.iter().any(|a| a == p) { "alive" } else { "gone" };
+        match restarts(p) {
+            0 => format!("{p}: {state}"),
+            n => format!("{p}: {state} ({n} restarts)"),
+        }
+    });
     let head_text = format!(
         "run {}  tick {tick} (t ≈ {t:.2} s)  {:.0} ticks/s  IOAA: {mode}  {}",
         s.run_id,
@@ -108,6 +115,7 @@ pub fn render(f: &mut Frame, s: &TopState) {
             s.misses.get(i).copied().unwrap_or(0).to_string(),
             s.rejected.get(i).copied().unwrap_or(0).to_string(),
             s.lost_ticks.get(i).copied().unwrap_or(0).to_string(),
+            restarts(name).to_string(),
         ])
         .style(style)
     });
@@ -122,6 +130,7 @@ pub fn render(f: &mut Frame, s: &TopState) {
             Constraint::Length(7),
             Constraint::Length(9),
             Constraint::Length(6),
+            Constraint::Length(8),
         ],
     )
     .header(
@@ -134,6 +143,7 @@ pub fn render(f: &mut Frame, s: &TopState) {
             "missed",
             "rejected",
             "lost",
+            "restarts",
         ])
         .style(Style::default().add_modifier(Modifier::BOLD)),
     )
@@ -205,7 +215,11 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
         rejected: Vec::new(),
         lost_ticks: Vec::new(),
         alive: Vec::new(),
+        restarts: Default::default(),
     };
+    // Every node seen per process name: a second one under a name is a restart.
+    let mut nodes: std::collections::HashMap<String, std::collections::HashSet<iceoryx2::identifiers::UniqueNodeId>> =
+        Default::default();
     let mut last = (Instant::now(), None::<u64>);
     let start = Instant::now();
     let mut buf = Box::new(Record::ZERO);
@@ -237,7 +251,12 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
             if let NodeState::Alive(v) = state {
                 use iceoryx2::node::NodeView;
                 if let Some(d) = v.details() {
-                    s.alive.push(d.name().to_string());
+                    let name = d.name().to_string();
+                    let seen = nodes.entry(name.clone()).or_default();
+                    if seen.insert(*v.id()) && seen.len() > 1 {
+                        *s.restarts.entry(name.clone()).or_default() += 1;
+                    }
+                    s.alive.push(name);
                 }
             }
             CallbackProgression::Continue
