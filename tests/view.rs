@@ -7,7 +7,7 @@
 
 use crate::util::{Launch, Scratch, exclusive, formation, processes_with, text};
 use foxglove::Decode;
-use foxglove::schemas::{PoseInFrame, SceneUpdate};
+use foxglove::schemas::{Log, PoseInFrame, SceneUpdate};
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::time::{Duration, Instant};
@@ -111,7 +111,7 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
     let out = dir.path().join("run");
     let addr = free_addr();
     let listen = addr.to_string();
-    let args = ["paper-part3", "--mode", "realtime", "--quiet", "--no-plots", "--set", "duration=8", "--view"];
+    let args = ["paper-part3", "--mode", "realtime", "--quiet", "--no-plots", "--set", "duration=10", "--view"];
     let mut l = Launch::start(&[&args[..], &["--listen", &listen]].concat(), &out);
     let mut ws = connect(addr, Duration::from_secs(60));
     // A client that knows only the old name is refused by the SDK's server (a 400): what
@@ -137,20 +137,23 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
     assert_eq!(schema("/robots/f1/state"), ("json", "formation.RobotState", "jsonschema"));
     assert_eq!(schema("/formation/shape"), ("json", "formation.Shape", "jsonschema"));
 
-    // Subscribe to the scene, f1's pose and f1's state (subscription ids 1, 2, 3).
-    let subs = [("/scene", 1), ("/robots/f1/pose", 2), ("/robots/f1/state", 3)];
+    // Subscribe to the scene, f1's pose, f1's state and the events (subscription ids 1-4).
+    let subs = [("/scene", 1), ("/robots/f1/pose", 2), ("/robots/f1/state", 3), ("/events", 4)];
     let subscriptions: Vec<_> =
         subs.iter().map(|(t, id)| serde_json::json!({ "id": id, "channelId": ch[*t].id })).collect();
     let msg = serde_json::json!({ "op": "subscribe", "subscriptions": subscriptions }).to_string();
     ws.send(Message::Text(msg.into())).unwrap();
 
-    let deadline = Instant::now() + Duration::from_secs(20);
+    // paper-part3 passes obstacle 0 at 8.59 s and detects obstacle 1 at 8.85 s (`formation
+    // sim`): IOAA events well after the client subscribed.
+    let deadline = Instant::now() + Duration::from_secs(30);
     let mut last: BTreeMap<u32, u64> = BTreeMap::new();
     let mut got: BTreeMap<u32, usize> = BTreeMap::new();
     let mut scene = None;
     let mut pose = None;
     let mut state = None;
-    while got.get(&1).copied().unwrap_or(0) < 20 || got.get(&2).copied().unwrap_or(0) < 50 {
+    let mut ioaa = None;
+    while got.get(&1).copied().unwrap_or(0) < 20 || got.get(&2).copied().unwrap_or(0) < 50 || ioaa.is_none() {
         assert!(Instant::now() < deadline, "messages received per subscription: {got:?}");
         let Message::Binary(b) = ws.read().expect("read from the viewer") else { continue };
         if b[0] != 1 {
@@ -159,8 +162,8 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
         let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
         let ts = u64::from_le_bytes(b[5..13].try_into().unwrap());
         let payload = &b[13..];
-        // Run time, not wall time: within the 8 s of the run.
-        assert!(ts <= 9_000_000_000, "subscription {sub}: timestamp {ts} is not run time");
+        // Run time, not wall time: within the 10 s of the run.
+        assert!(ts <= 10_000_000_000, "subscription {sub}: timestamp {ts} is not run time");
         if let Some(&prev) = last.get(&sub) {
             assert!(ts > prev, "subscription {sub}: timestamp {ts} after {prev}");
         }
@@ -170,6 +173,12 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
             1 => scene = Some(SceneUpdate::decode(payload).expect("a SceneUpdate")),
             2 => pose = Some(PoseInFrame::decode(payload).expect("a PoseInFrame")),
             3 => state = Some(serde_json::from_slice::<serde_json::Value>(payload).expect("JSON")),
+            4 => {
+                let log = Log::decode(payload).expect("a Log");
+                if log.name == "ioaa" {
+                    ioaa = Some(log);
+                }
+            }
             _ => panic!("message of subscription {sub}"),
         }
     }
@@ -205,13 +214,18 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
         assert!(state[k].is_number(), "{k} in {state}");
     }
     assert_eq!(state["state"], "ok", "{state}");
+    let ioaa = ioaa.unwrap();
+    assert!(ioaa.message.contains("obstacle"), "{ioaa:?}");
+    // At its tick's run time (1.82, 8.59 or 8.85 s).
+    let t = ioaa.timestamp.unwrap();
+    assert!([1, 8].contains(&t.sec()) && t.nsec() % 10_000_000 == 0, "{ioaa:?}");
 
     // The client leaves without a close handshake; the run goes on and completes.
     drop(ws);
     let o = l.wait(Duration::from_secs(60)).clone();
     assert!(o.status.success(), "{}", text(&o));
     let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["timing"]["ticks"], 801, "{summary}");
+    assert_eq!(summary["timing"]["ticks"], 1001, "{summary}");
     let id = l.run_id().unwrap();
     assert!(formation_ipc::transport::namespace_files(&id).is_empty());
     assert!(processes_with(&id).is_empty(), "processes left: {:?}", processes_with(&id));

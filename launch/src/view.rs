@@ -9,6 +9,7 @@
 
 use crate::viz::{self, Channels, TickView};
 use anyhow::Context as _;
+use formation_core::ioaa::IoaaEvent;
 use formation_core::scenario::Scenario;
 use formation_ipc::messages::{LeaderEvents, Record};
 use formation_ipc::transport::{self, Reader, Timer, Topic};
@@ -114,22 +115,25 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let mut status: Vec<u8> = Vec::new();
     let mut last_tick: Option<u64> = None;
     let mut read = 0u64;
+    let mut pending = std::collections::VecDeque::new();
     let mut ended = false;
     let mut failure = None;
     // Reads what came since the last wake-up; returns whether the run has ended.
     let mut step = || -> anyhow::Result<bool> {
         timer.ack();
-        events.for_each(|e| {
-            let t = scenario.time(e.tick);
-            for ev in e.events() {
-                channels.ioaa(&ev, t);
-            }
-        })?;
+        // IOAA events go out in tick order with the records (an event of tick k before record
+        // k's messages), so `/events` stays in time order; those ahead of every record read wait.
+        events.for_each(|e| pending.extend(e.events()))?;
         let mut newest = None;
         let mut err = None;
         records.for_each(|r| {
             if last_tick.is_some_and(|k| r.tick <= k) || err.is_some() {
                 return;
+            }
+            while pending.front().is_some_and(|ev: &IoaaEvent| ev.tick <= r.tick) {
+                if let Some(ev) = pending.pop_front() {
+                    channels.ioaa(&ev, scenario.time(ev.tick));
+                }
             }
             *buf = *r;
             viz::rows_of(&buf, &mut rows, &mut status);
