@@ -104,7 +104,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let timer = Timer::new()?;
     timer.every(REFRESH)?;
     let ws = transport::waitset()?;
-    let _g = ws.attach_notification(&timer).map_err(transport::err("attach timer"))?;
+    let _g = transport::attach(&ws, "timer", &timer)?;
     eprintln!(
         "formation view: run {} on ws://{} (Foxglove: Open connection, Foxglove WebSocket, this URL)",
         opts.run_id, opts.listen
@@ -156,7 +156,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
         }
         Ok(ended || !transport::root_dir(&opts.run_id).exists())
     };
-    let result = transport::wait_and_process(&ws, |_| match step() {
+    let result = transport::wait_and_process(&ws, "view", |_| match step() {
         Ok(true) => CallbackProgression::Stop,
         Ok(false) => CallbackProgression::Continue,
         Err(e) => {
