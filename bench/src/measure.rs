@@ -206,7 +206,8 @@ pub struct ScalingRow {
     pub realtime_ticks: u64,
     /// The realtime run's tick period error p99 (µs).
     pub realtime_period_error_p99_us: f64,
-    /// The realtime run's loop-closure p99 (µs).
+    /// The realtime run's loop-closure p99 (µs): none since the scaling section's realtime runs
+    /// stopped timing it (a plant that times it wakes on every command; see `real_run_timed`).
     pub realtime_loop_p99_us: Option<f64>,
     /// CPU of the realtime run's process tree over its wall time (%, 100 = one core).
     pub cpu_percent: f64,
@@ -286,8 +287,8 @@ fn cpu_sum(c: &[(String, f64)]) -> f64 {
     c.iter().map(|c| c.1).filter(|c| c.is_finite()).sum()
 }
 
-/// A real run that must not stall.
-#[allow(clippy::too_many_arguments)]
+/// A real run that must not stall, its plant timing the loop closure (`plant
+/// --latency-histogram`).
 fn real_run(
     bin_dir: &Path,
     scenario: &str,
@@ -297,13 +298,31 @@ fn real_run(
     stall: Duration,
     set: &[String],
 ) -> anyhow::Result<RealOutcome> {
-    let r = real::run(bin_dir, scenario, mode, duration, tag, stall, true, set)?;
+    real_run_timed(bin_dir, scenario, mode, duration, tag, stall, true, set)
+}
+
+/// [`real_run`], the loop closure timed or not. A realtime plant that times it wakes on every
+/// robot's command (to see when the last is in); one that does not, as in `formation run`, wakes
+/// only at its deadlines. The scaling section's realtime runs are the latter: what is measured
+/// there is the system as it is run.
+#[allow(clippy::too_many_arguments)]
+fn real_run_timed(
+    bin_dir: &Path,
+    scenario: &str,
+    mode: Mode,
+    duration: f64,
+    tag: usize,
+    stall: Duration,
+    timed: bool,
+    set: &[String],
+) -> anyhow::Result<RealOutcome> {
+    let r = real::run(bin_dir, scenario, mode, duration, tag, stall, timed, set)?;
     anyhow::ensure!(!r.stalled, "real run {} ({scenario}, {mode:?}) stalled after {} ticks", r.run_id, r.ticks);
     Ok(r)
 }
 
-/// A floor run, done again (up to 3 times) if it stalls: the floor's plant has no watchdog,
-/// so a notification iceoryx2 loses (see the real plant) stalls it, rarely.
+/// A floor run, done again (up to 3 times) if it stalls (kept from before the floor's plant had
+/// the real plant's 20 ms watchdog, which now bounds what a notification iceoryx2 loses costs).
 fn floor_run(
     exe: &Path,
     followers: usize,
@@ -435,7 +454,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             let u = uds::run(&exe, n, plan.scaling_ticks, n, stall)?;
             p.say(&format!("  {} ticks in {:.3} s", u.ticks, u.wall_s));
             p.say(&format!("scaling, {n} followers: real, realtime {} s", plan.scaling_realtime_s));
-            let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, &[])?;
+            let r = real_run_timed(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, false, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
             let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
             // Follower-ticks in `secs` of the realtime run.
