@@ -265,9 +265,22 @@ fn top_shows_a_live_run() {
     let o = formation(&["top", &id, "--once", "0.6"]);
     assert!(o.status.success(), "{}", text(&o));
     let screen = String::from_utf8_lossy(&o.stdout);
-    for want in
-        ["formation top", &id, "ticks/s", "IOAA", "leader", "f1", "f2", "alive", "dev (m)", "missed", "rejected", "φ ="]
-    {
+    for want in [
+        "formation top",
+        &id,
+        "ticks/s",
+        "IOAA",
+        "leader",
+        "f1",
+        "f2",
+        "alive",
+        "dev (m)",
+        "missed",
+        "rejected",
+        "φ =",
+        "loop closure",
+        "µs, p99",
+    ] {
         assert!(screen.contains(want), "`{want}` missing from\n{screen}");
     }
     let o = formation(&["top", "no-such-run"]);

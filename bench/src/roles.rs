@@ -13,7 +13,7 @@ use formation_ipc::harness::{self, Latest, Step};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Record, RecordRow, Scan, Truth};
 use formation_ipc::ports::PlantPorts;
 use formation_ipc::transport::{
-    self, CommandOutlet, Ipc, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready, events,
+    self, CommandOutlet, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready, events,
 };
 
 /// What a role process is told on its command line.
@@ -103,7 +103,7 @@ impl PlantLoop {
         Ok(())
     }
 
-    fn poll(&mut self, subs: &[iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>]) -> anyhow::Result<()> {
+    fn poll(&mut self, subs: &[transport::CommandSubscriber]) -> anyhow::Result<()> {
         for (r, sub) in subs.iter().enumerate() {
             let fail = |error| TransportError::Receive { topic: events::COMMANDS.into(), error };
             while let Some(s) = sub.receive().map_err(fail)? {

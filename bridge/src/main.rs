@@ -108,7 +108,7 @@ enum Outbound {
     Scan(Inlet<Scan>),
     Leader(Inlet<LeaderState>),
     Events(Inlet<LeaderEvents>),
-    Command(iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>),
+    Command(transport::CommandSubscriber),
 }
 
 /// Reused copies of the large payloads, so forwarding does not allocate.

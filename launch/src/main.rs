@@ -170,7 +170,10 @@ enum Command {
     },
     /// Watch a running system: each robot's state (alive / lost / gone), pose, formation error,
     /// command, deadline misses and rejected commands, restarts seen while watching (a new node
-    /// under a known name), the IOAA mode and φ/l, the tick rate.
+    /// under a known name), the IOAA mode and φ/l, the tick rate, and the loop closure's p50
+    /// and p99 over the last second (from the plant publishing a tick's measurements to the last
+    /// robot sending its command of the tick, as the plant records it from each command's
+    /// send stamp).
     ///
     /// It subscribes to the run's services (never publishes), so the 100 Hz loop does not notice
     /// it. Quit with q or Ctrl-C; the terminal is restored.

@@ -37,10 +37,30 @@ pub struct TopState {
     pub alive: Vec<String>,
     /// Per process name: restarts seen while watching (a new node under a name seen before).
     pub restarts: std::collections::BTreeMap<String, u64>,
+    /// The loop closures of the last second (µs; `Record::closure_ns`), with when each came.
+    pub closures: std::collections::VecDeque<(Instant, f64)>,
 }
 
 impl TopState {
-    fn absorb(&mut self, r: &Record) {
+    /// p50 and p99 of the loop closures of the last second (µs), if there were any.
+    pub fn closure_percentiles(&self) -> Option<(f64, f64)> {
+        let mut v: Vec<f64> = self.closures.iter().map(|c| c.1).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        (!v.is_empty()).then(|| (at(0.5), at(0.99)))
+    }
+
+    /// Keeps the loop closures of the last second before `now`.
+    fn forget_closures(&mut self, now: Instant) {
+        while self.closures.front().is_some_and(|c| now.duration_since(c.0) > Duration::from_secs(1)) {
+            self.closures.pop_front();
+        }
+    }
+
+    fn absorb(&mut self, r: &Record, now: Instant) {
+        if r.flags & Record::HAS_CLOSURE != 0 {
+            self.closures.push_back((now, r.closure_ns as f64 / 1e3));
+        }
         let n = (r.robots as usize).min(MAX_ROBOTS);
         if self.names.len() != n {
             self.names = formation_core::scenario::robot_names(n.saturating_sub(1));
@@ -60,7 +80,7 @@ impl TopState {
 /// Draws one frame.
 pub fn render(f: &mut Frame, s: &TopState) {
     let [head, robots, shape, foot] =
-        Layout::vertical([Constraint::Length(3), Constraint::Min(5), Constraint::Length(6), Constraint::Length(1)])
+        Layout::vertical([Constraint::Length(4), Constraint::Min(5), Constraint::Length(6), Constraint::Length(1)])
             .areas(f.area());
     let (tick, t) = s.record.as_ref().map_or((0, 0.0), |r| (r.tick, r.tick as f64 * 0.01));
     let mode = s.leader.as_ref().map_or("-".to_string(), |l| IoaaMode(l.mode).to_string());
@@ -72,12 +92,18 @@ pub fn render(f: &mut Frame, s: &TopState) {
             n => format!("{p}: {state} ({n} restarts)"),
         }
     });
-    let head_text = format!(
-        "run {}  tick {tick} (t ≈ {t:.2} s)  {:.0} ticks/s  IOAA: {mode}  {}",
-        s.run_id,
-        s.tick_rate,
-        procs.collect::<Vec<_>>().join("  ")
-    );
+    let closure = s.closure_percentiles().map_or("- (no tick with every command yet)".to_string(), |(p50, p99)| {
+        format!("p50 {p50:.0} µs, p99 {p99:.0} µs over {} ticks", s.closures.len())
+    });
+    let head_text = vec![
+        Line::from(format!(
+            "run {}  tick {tick} (t ≈ {t:.2} s)  {:.0} ticks/s  IOAA: {mode}  {}",
+            s.run_id,
+            s.tick_rate,
+            procs.collect::<Vec<_>>().join("  ")
+        )),
+        Line::from(format!("loop closure in the last second (measurement out → last command sent): {closure}")),
+    ];
     f.render_widget(
         Paragraph::new(head_text).block(Block::default().borders(Borders::ALL).title(" formation top ")),
         head,
@@ -216,6 +242,7 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
         lost_ticks: Vec::new(),
         alive: Vec::new(),
         restarts: Default::default(),
+        closures: Default::default(),
     };
     // Every node seen per process name: a second one under a name is a restart.
     let mut nodes: std::collections::HashMap<String, std::collections::HashSet<iceoryx2::identifiers::UniqueNodeId>> =
@@ -228,17 +255,18 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
         timer.ack();
         records.drain_events()?;
         leader.drain_events()?;
+        let now = Instant::now();
         records.for_each(|r| {
             *buf = *r;
-            s.absorb(&buf);
+            s.absorb(&buf, now);
         })?;
+        s.forget_closures(now);
         if buf.robots > 0 {
             s.record = Some(buf.clone());
         }
         if leader.latest(&mut lbuf)? {
             s.leader = Some(lbuf.clone());
         }
-        let now = Instant::now();
         if let (Some(prev), Some(r)) = (last.1, &s.record) {
             let dt = now.duration_since(last.0).as_secs_f64();
             if dt > 0.0 {

@@ -6,7 +6,7 @@ use formation_core::model::{Command, Pose};
 use formation_core::plant::{Arrival, Plant, Punctuality};
 use formation_core::scenario::{Limits, Scenario, TimingMode};
 use formation_ipc::messages::{CommandWire, Measurement, Record, RecordRow, Truth};
-use formation_ipc::transport::{self, Ipc, Outlet, RECORD_WINDOW, Topic, TransportError};
+use formation_ipc::transport::{self, CommandSubscriber, Outlet, RECORD_WINDOW, Topic, TransportError};
 use std::time::{Duration, Instant};
 
 /// Lockstep: how long the plant waits for a robot's command before it counts as lost.
@@ -33,6 +33,10 @@ pub(crate) struct Loop {
     pub(crate) k: u64,
     pub(crate) robots: usize,
     pub(crate) latest: Vec<Option<CommandWire>>,
+    /// When each robot sent its `latest` command (its [`formation_ipc::messages::CommandStamp`]).
+    pub(crate) sent_ns: Vec<i64>,
+    /// When tick k's measurements were published.
+    pub(crate) published_ns: i64,
     pub(crate) applied: Vec<CommandWire>,
     /// The tick of each robot's newest command dealt with, applied or rejected (`None` before
     /// its first).
@@ -63,6 +67,8 @@ impl Loop {
             k: 0,
             robots,
             latest: vec![None; robots],
+            sent_ns: vec![0; robots],
+            published_ns: 0,
             applied: (0..robots).map(|r| CommandWire::zero(r as u32)).collect(),
             used: vec![None; robots],
             recorded: None,
@@ -121,15 +127,13 @@ impl Loop {
         }
         // The measurement first: whoever the scan (made from the truth) wakes finds the
         // measurement of its tick already here.
+        self.published_ns = transport::now_ns();
         m.send(&self.measurement)?;
         t.send(&self.truth)?;
         Ok(())
     }
 
-    pub(crate) fn poll(
-        &mut self,
-        subs: &[iceoryx2::port::subscriber::Subscriber<Ipc, CommandWire, ()>],
-    ) -> anyhow::Result<()> {
+    pub(crate) fn poll(&mut self, subs: &[CommandSubscriber]) -> anyhow::Result<()> {
         for (r, sub) in subs.iter().enumerate() {
             while let Some(s) = sub.receive().map_err(|error| TransportError::Receive {
                 topic: Topic::Command(self.names[r].clone()).name(),
@@ -140,10 +144,18 @@ impl Loop {
                 let newer = self.latest[r].is_none_or(|l| c.tick >= l.tick);
                 if c.robot as usize == r && c.tick <= self.k && newer {
                     self.latest[r] = Some(c);
+                    self.sent_ns[r] = s.user_header().sent_ns;
                 }
             }
         }
         Ok(())
+    }
+
+    /// Tick k's loop closure, if every robot sent its command of the tick: from publishing the
+    /// measurements to the last robot's send.
+    fn closure_ns(&self) -> Option<i64> {
+        let all = self.latest.iter().all(|c| c.is_some_and(|c| c.tick == self.k));
+        all.then(|| self.sent_ns.iter().map(|s| s - self.published_ns).max().unwrap_or(0))
     }
 
     /// Lockstep: every robot that is not lost has sent its command of tick k.
@@ -252,6 +264,7 @@ impl Loop {
             self.record.status[r] = status;
             self.commands[r] = self.applied[r].command();
         }
+        let closure = self.closure_ns();
         let rec = &mut *self.record;
         rec.tick = k;
         rec.robots = self.robots as u32;
@@ -259,6 +272,10 @@ impl Loop {
         if let Some(e) = period_error_ns {
             rec.flags |= Record::HAS_PERIOD_ERROR;
             rec.period_error_ns = e;
+        }
+        if let Some(c) = closure {
+            rec.flags |= Record::HAS_CLOSURE;
+            rec.closure_ns = c;
         }
         for (r, s) in self.plant.states().iter().enumerate() {
             rec.rows[r] = RecordRow { truth: [s.x, s.y, s.z], command: self.applied[r] };

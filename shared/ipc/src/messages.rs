@@ -79,9 +79,10 @@ impl CopyUsed for LeaderState {
 
 impl CopyUsed for Record {
     fn copy_used(&self, into: &mut Self) {
-        let Record { tick, robots, flags, period_error_ns, status, rows } = self;
+        let Record { tick, robots, flags, period_error_ns, closure_ns, status, rows } = self;
         let n = (*robots as usize).min(MAX_ROBOTS);
-        (into.tick, into.robots, into.flags, into.period_error_ns) = (*tick, *robots, *flags, *period_error_ns);
+        (into.tick, into.robots, into.flags) = (*tick, *robots, *flags);
+        (into.period_error_ns, into.closure_ns) = (*period_error_ns, *closure_ns);
         into.status[..n].copy_from_slice(&status[..n]);
         into.rows[..n].copy_from_slice(&rows[..n]);
     }
@@ -243,6 +244,17 @@ pub struct LeaderEvents {
     pub lambda: [f64; 3],
 }
 
+/// The user header of every command sample: when the robot sent it (CLOCK_MONOTONIC ns on the
+/// plant's host; a bridge stamps the commands it republishes), so the plant knows when the loop
+/// of a tick closed without waking on every command.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PartialEq, Eq, Default)]
+#[repr(C)]
+#[type_name("formation.v1.CommandStamp")]
+pub struct CommandStamp {
+    /// When the command was sent.
+    pub sent_ns: i64,
+}
+
 /// robot → plant: the command for tick k, with what the recorder needs from the robot.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PartialEq)]
 #[repr(C)]
@@ -290,6 +302,10 @@ pub struct Record {
     pub flags: u32,
     /// Realtime: how late the plant woke for this tick (ns).
     pub period_error_ns: i64,
+    /// The tick's loop closure: from the plant publishing its measurements to the last robot
+    /// sending its command of the tick (ns; set when every robot's came, flag
+    /// [`Record::HAS_CLOSURE`]).
+    pub closure_ns: i64,
     /// Per robot, [`Record::MISSED`] | [`Record::LOST`] | [`Record::REJECTED`] flags.
     pub status: [u8; MAX_ROBOTS],
     /// The rows.
@@ -301,6 +317,8 @@ impl Record {
     pub const LAST: u32 = 1;
     /// Flag: `period_error_ns` is set.
     pub const HAS_PERIOD_ERROR: u32 = 2;
+    /// Flag: `closure_ns` is set.
+    pub const HAS_CLOSURE: u32 = 4;
     /// Status: the robot's command for this tick was not there (the last one was held).
     pub const MISSED: u8 = 1;
     /// Status: the robot is lost (its process died or stopped answering); it is being braked.
@@ -530,6 +548,7 @@ impl Record {
         robots: 0,
         flags: 0,
         period_error_ns: 0,
+        closure_ns: 0,
         status: [0; MAX_ROBOTS],
         rows: [RecordRow { truth: [0.0; 3], command: CommandWire::zero(0) }; MAX_ROBOTS],
     };

@@ -1,12 +1,13 @@
 //! The port sets a run's processes join with, opened in one place so each binary and the
 //! benchmark floor's role of it open the same services in the same order.
 
-use crate::messages::{CommandWire, LeaderEvents, Measurement, Progress, Record, Truth};
-use crate::transport::{self, Inlet, Ipc, Outlet, Timer, Topic, TransportError, command_subscriber, events};
+use crate::messages::{LeaderEvents, Measurement, Progress, Record, Truth};
+use crate::transport::{
+    self, CommandSubscriber, Inlet, Ipc, Outlet, Timer, Topic, TransportError, command_subscriber, events,
+};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::subscriber::Subscriber;
 
 /// The plant's ports: what it publishes each tick, each robot's command, and its wake-ups.
 #[derive(Debug)]
@@ -20,7 +21,7 @@ pub struct PlantPorts {
     /// The recorder's flow control.
     pub progress: Inlet<Progress>,
     /// Each robot's command, in robot order.
-    pub commands: Vec<Subscriber<Ipc, CommandWire, ()>>,
+    pub commands: Vec<CommandSubscriber>,
     /// Any robot's (or the recorder's) wake-up on `formation/commands`.
     pub wakes: Listener<Ipc>,
     /// The launcher's `formation/start`.

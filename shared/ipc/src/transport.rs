@@ -27,7 +27,7 @@
 //! [`Record`]: crate::messages::Record
 //! [`Progress`]: crate::messages::Progress
 
-use crate::messages::{CopyUsed, MAX_ROBOTS};
+use crate::messages::{CommandStamp, CommandWire, CopyUsed, MAX_ROBOTS};
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::listener::ListenerWaitError;
@@ -420,10 +420,19 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
+    open_topic_with_header::<T, ()>(node, topic)
+}
+
+/// [`open_topic`] with a user header `H` in every sample (a command's [`CommandStamp`]).
+pub fn open_topic_with_header<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+) -> Result<publish_subscribe::PortFactory<Ipc, T, H>, TransportError> {
     let name = topic.name();
     let sn = service_name(&name)?;
     node.service_builder(&sn)
         .publish_subscribe::<T>()
+        .user_header::<H>()
         .max_publishers(1)
         .max_subscribers(MAX_PORTS)
         .max_nodes(MAX_PORTS)
@@ -728,7 +737,7 @@ pub fn now_ns() -> i64 {
 /// `max_publishers(1)`) and its wake-up of the plant on `formation/commands`.
 #[derive(Debug)]
 pub struct CommandOutlet {
-    publisher: Publisher<Ipc, crate::messages::CommandWire, ()>,
+    publisher: Publisher<Ipc, CommandWire, CommandStamp>,
     notifier: iceoryx2::port::notifier::Notifier<Ipc>,
     id: EventId,
     name: String,
@@ -740,7 +749,7 @@ impl CommandOutlet {
     pub fn open(node: &Node<Ipc>, index: usize, name: &str) -> Result<Self, TransportError> {
         let topic = Topic::Command(name.to_string());
         let tn = topic.name();
-        let publisher = open_topic::<crate::messages::CommandWire>(node, &topic)?
+        let publisher = open_topic_with_header::<CommandWire, CommandStamp>(node, &topic)?
             .publisher_builder()
             .create()
             .map_err(|error| TransportError::Publisher { topic: tn.clone(), error })?;
@@ -748,10 +757,11 @@ impl CommandOutlet {
         Ok(Self { publisher, notifier, id: EventId::new(index), name: tn })
     }
 
-    /// Sends a command and wakes the plant.
-    pub fn send(&self, c: &crate::messages::CommandWire) -> Result<(), TransportError> {
-        let s =
+    /// Sends a command, stamped with the time it is sent, and wakes the plant.
+    pub fn send(&self, c: &CommandWire) -> Result<(), TransportError> {
+        let mut s =
             self.publisher.loan_uninit().map_err(|error| TransportError::Loan { topic: self.name.clone(), error })?;
+        *s.user_header_mut() = CommandStamp { sent_ns: now_ns() };
         s.write_payload(*c).send().map_err(|error| TransportError::Send { topic: self.name.clone(), error })?;
         self.notifier
             .notify_with_custom_event_id(self.id)
@@ -760,14 +770,14 @@ impl CommandOutlet {
     }
 }
 
+/// The plant's (and a bridge's) side of a robot's command topic.
+pub type CommandSubscriber = Subscriber<Ipc, CommandWire, CommandStamp>;
+
 /// A subscriber to a robot's command topic (the plant's side).
-pub fn command_subscriber(
-    node: &Node<Ipc>,
-    name: &str,
-) -> Result<Subscriber<Ipc, crate::messages::CommandWire, ()>, TransportError> {
+pub fn command_subscriber(node: &Node<Ipc>, name: &str) -> Result<CommandSubscriber, TransportError> {
     let topic = Topic::Command(name.to_string());
     let tn = topic.name();
-    open_topic::<crate::messages::CommandWire>(node, &topic)?
+    open_topic_with_header::<CommandWire, CommandStamp>(node, &topic)?
         .subscriber_builder()
         .create()
         .map_err(|error| TransportError::Subscriber { topic: tn, error })
