@@ -181,6 +181,15 @@ fn a_formation_over_two_hosts_survives_losing_the_remote_bridge() {
     let own = Command::new("ss").args(["-Hantu"]).output().unwrap();
     assert!(!String::from_utf8_lossy(&own.stdout).contains(":7447"), "a socket on port 7447 outside the namespaces");
 
+    // `formation top` on host a's namespace shows where each process runs, and host a's bridge.
+    let local = formation_core::hosts::local_run_id(&id, "a");
+    let o = crate::util::formation(&["top", &local, "--once", "1", "--scenario", &file]);
+    assert!(o.status.success(), "{}", text(&o));
+    let screen = String::from_utf8_lossy(&o.stdout);
+    for want in ["hosts: a [plant sensor leader f1]: bridge up here", "b [f2]: "] {
+        assert!(screen.contains(want), "`{want}` missing from\n{screen}");
+    }
+
     let oa = a.wait(Duration::from_secs(60)).clone();
     assert!(oa.status.success(), "host a failed:\n{}", text(&oa));
     let ob = b.wait(Duration::from_secs(20)).clone();

@@ -183,6 +183,10 @@ enum Command {
         /// Print one text frame after watching this many seconds, and exit (for scripts).
         #[arg(long, value_name = "S")]
         once: Option<f64>,
+        /// The run's scenario, for a multi-host run's `[hosts]`: each host's processes and
+        /// whether its link is up (default `runs/RUN_ID/scenario.toml` when it is there).
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<PathBuf>,
     },
     /// Serve a running system to Foxglove, live, over the Foxglove WebSocket protocol: a 3D
     /// scene (robots coloured by state, estimates, slots, the formation polygon, obstacles with
@@ -483,10 +487,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Top { run_id, once } => {
+        Command::Top { run_id, once, scenario } => {
             let id = top::pick_run(run_id.as_deref()).map_err(|e| BadInput(format!("{e:#}")))?;
             let once = once.map(|s| std::time::Duration::from_secs_f64(s.clamp(0.0, 3600.0)));
-            top::top(&id, once)
+            let path = scenario.clone().unwrap_or_else(|| view::default_scenario_path(&id));
+            // A named scenario must load; the default one only when it is there.
+            let hosts = match (scenario.is_some(), path.exists()) {
+                (false, false) => None,
+                _ => Scenario::load(&path.display().to_string(), &[]).map_err(BadInput::from)?.hosts,
+            };
+            top::top(&id, once, hosts)
         }
         Command::View { run_id, listen, scenario } => {
             let listen = view::parse_listen(&listen).map_err(|e| BadInput(e.to_string()))?;

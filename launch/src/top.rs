@@ -39,6 +39,8 @@ pub struct TopState {
     pub restarts: std::collections::BTreeMap<String, u64>,
     /// The loop closures of the last second (µs; `Record::closure_ns`), with when each came.
     pub closures: std::collections::VecDeque<(Instant, f64)>,
+    /// A multi-host run's `[hosts]` (from its scenario), to show where each process runs.
+    pub hosts: Option<formation_core::hosts::Hosts>,
 }
 
 impl TopState {
@@ -48,6 +50,34 @@ impl TopState {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
         (!v.is_empty()).then(|| (at(0.5), at(0.99)))
+    }
+
+    /// Each host of a multi-host run and whether its link is up, one line. The bridge of the
+    /// host this namespace is on is up when its node is alive here; another host's link is up
+    /// when every robot it runs sent its command of the newest tick (the commands come back
+    /// over its bridge).
+    pub fn hosts_line(&self) -> Option<String> {
+        let hosts = self.hosts.as_ref()?;
+        let record = self.record.as_ref();
+        let parts = hosts.hosts.iter().map(|(name, h)| {
+            let bridge = format!("bridge-{name}");
+            let state = if self.alive.contains(&bridge) {
+                "bridge up here".to_string()
+            } else {
+                let robots: Vec<usize> =
+                    h.processes.iter().filter_map(|p| self.names.iter().position(|n| n == p)).collect();
+                let arriving = record.is_some_and(|r| {
+                    robots.iter().all(|&i| i < r.robots as usize && r.status[i] & (Record::MISSED | Record::LOST) == 0)
+                });
+                match (robots.is_empty(), arriving) {
+                    (true, _) => "no robot, link not seen from here".to_string(),
+                    (false, true) => "link up (its commands arrive)".to_string(),
+                    (false, false) => "LINK DOWN? (its commands are missing)".to_string(),
+                }
+            };
+            format!("{name} [{}]: {state}", h.processes.join(" "))
+        });
+        Some(format!("hosts: {}", parts.collect::<Vec<_>>().join(" · ")))
     }
 
     /// Keeps the loop closures of the last second before `now`.
@@ -79,9 +109,6 @@ impl TopState {
 
 /// Draws one frame.
 pub fn render(f: &mut Frame, s: &TopState) {
-    let [head, robots, shape, foot] =
-        Layout::vertical([Constraint::Length(4), Constraint::Min(5), Constraint::Length(6), Constraint::Length(1)])
-            .areas(f.area());
     let (tick, t) = s.record.as_ref().map_or((0, 0.0), |r| (r.tick, r.tick as f64 * 0.01));
     let mode = s.leader.as_ref().map_or("-".to_string(), |l| IoaaMode(l.mode).to_string());
     let restarts = |p: &str| s.restarts.get(p).copied().unwrap_or(0);
@@ -104,6 +131,18 @@ pub fn render(f: &mut Frame, s: &TopState) {
         )),
         Line::from(format!("loop closure in the last second (measurement out → last command sent): {closure}")),
     ];
+    let head_text = match s.hosts_line() {
+        Some(h) => head_text.into_iter().chain([Line::from(h)]).collect(),
+        None => head_text,
+    };
+    let head_rows = head_text.len() as u16 + 2;
+    let [head, robots, shape, foot] = Layout::vertical([
+        Constraint::Length(head_rows),
+        Constraint::Min(5),
+        Constraint::Length(6),
+        Constraint::Length(1),
+    ])
+    .areas(f.area());
     f.render_widget(
         Paragraph::new(head_text).block(Block::default().borders(Borders::ALL).title(" formation top ")),
         head,
@@ -222,7 +261,7 @@ pub fn pick_run(run_id: Option<&str>) -> anyhow::Result<String> {
 
 /// Attaches to `run_id` and shows it until q / Ctrl-C; with `once`, prints one text frame
 /// after `once` of watching and returns.
-pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
+pub fn top(run_id: &str, once: Option<Duration>, hosts: Option<formation_core::hosts::Hosts>) -> anyhow::Result<()> {
     let config = transport::config(run_id)?;
     let node = transport::node(&config, &format!("top-{}", std::process::id()))?;
     let records = Inlet::<Record>::open(&node, &Topic::Record).context("attaching to the run's records")?;
@@ -243,6 +282,7 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
         alive: Vec::new(),
         restarts: Default::default(),
         closures: Default::default(),
+        hosts,
     };
     // Every node seen per process name: a second one under a name is a restart.
     let mut nodes: std::collections::HashMap<String, std::collections::HashSet<iceoryx2::identifiers::UniqueNodeId>> =
@@ -338,4 +378,88 @@ pub fn top(run_id: &str, once: Option<Duration>) -> anyhow::Result<()> {
     ratatui::restore();
     r?;
     failure.map_or(Ok(()), Err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Host a runs the plant, the sensor, the leader and f1; host b runs f2.
+    fn hosts() -> formation_core::hosts::Hosts {
+        use formation_core::hosts::{Host, Hosts};
+        let host = |processes: &[&str]| Host {
+            processes: processes.iter().map(|p| p.to_string()).collect(),
+            listen: vec![],
+            connect: vec![],
+            cert: "c.pem".into(),
+            key: "c.key".into(),
+        };
+        let hosts = [("a", host(&["plant", "sensor", "leader", "f1"])), ("b", host(&["f2"]))];
+        Hosts {
+            ca: "ca.pem".into(),
+            scouting: false,
+            lease_ms: 1000,
+            hosts: hosts.into_iter().map(|(n, h)| (n.to_string(), h)).collect(),
+        }
+    }
+
+    fn state() -> TopState {
+        let mut record = Box::new(Record::ZERO);
+        record.robots = 3;
+        TopState {
+            run_id: "r".into(),
+            names: formation_core::scenario::robot_names(2),
+            record: Some(record),
+            leader: None,
+            tick_rate: 100.0,
+            misses: vec![0; 3],
+            rejected: vec![0; 3],
+            lost_ticks: vec![0; 3],
+            alive: vec!["plant".into(), "bridge-a".into()],
+            restarts: Default::default(),
+            closures: Default::default(),
+            hosts: Some(hosts()),
+        }
+    }
+
+    #[test]
+    fn the_hosts_line_says_where_each_process_runs_and_whose_link_is_up() {
+        let mut s = state();
+        let line = s.hosts_line().unwrap_or_default();
+        assert!(line.contains("a [plant sensor leader f1]: bridge up here"), "{line}");
+        assert!(line.contains("b [f2]: link up (its commands arrive)"), "{line}");
+        if let Some(r) = s.record.as_mut() {
+            r.status[2] = Record::MISSED;
+        }
+        s.alive.clear();
+        let line = s.hosts_line().unwrap_or_default();
+        assert!(line.contains("b [f2]: LINK DOWN?"), "{line}");
+        assert!(!line.contains("bridge up here"), "{line}");
+    }
+
+    #[test]
+    fn the_loop_closure_percentiles_are_of_the_last_second() {
+        let mut s = state();
+        let t0 = Instant::now();
+        for (i, us) in [100.0, 200.0, 300.0, 5000.0].into_iter().enumerate() {
+            let mut r = Record::ZERO;
+            r.robots = 3;
+            r.flags = Record::HAS_CLOSURE;
+            r.closure_ns = (us * 1e3) as i64;
+            s.absorb(&r, t0 + Duration::from_millis(400 * i as u64));
+        }
+        // At 1.3 s the first (at 0 s) is more than a second old.
+        s.forget_closures(t0 + Duration::from_millis(1300));
+        assert_eq!(s.closures.len(), 3);
+        assert_eq!(s.closure_percentiles(), Some((300.0, 5000.0)));
+        let backend = ratatui::backend::TestBackend::new(120, 24);
+        let mut term = ratatui::Terminal::new(backend).unwrap_or_else(|e| panic!("{e}"));
+        term.draw(|f| render(f, &s)).unwrap_or_else(|e| panic!("{e}"));
+        let b = term.backend().buffer().clone();
+        let screen: String = (0..b.area.height)
+            .map(|y| (0..b.area.width).map(|x| b[(x, y)].symbol().to_string()).collect::<String>() + "\n")
+            .collect();
+        assert!(screen.contains("p50 300 µs, p99 5000 µs over 3 ticks"), "{screen}");
+        assert!(screen.contains("hosts: a [plant sensor leader f1]"), "{screen}");
+    }
 }
