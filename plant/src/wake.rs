@@ -54,10 +54,13 @@ impl<'a> Wake<'a> {
         self.lp.started_ns + (self.lp.k as i64 + 1) * self.lp.period_ns
     }
 
-    /// When to look again if no command comes: the watchdog, and in realtime the next deadline.
+    /// When to look again if no command comes: in realtime the next deadline (the watchdog's
+    /// checks go with the first deadline after they are due, so at least once a period; a
+    /// wake-up of their own cost the plant half a wake-up a tick more at T = 10 ms), otherwise
+    /// the watchdog.
     pub(crate) fn next_ns(&self) -> i64 {
         match self.lp.mode {
-            TimingMode::Realtime if !self.lp.done => self.due_ns().min(self.watchdog_ns),
+            TimingMode::Realtime if !self.lp.done => self.due_ns(),
             _ => self.watchdog_ns,
         }
     }
