@@ -1,7 +1,7 @@
-//! The plant's step on the process harness (`formation_ipc::harness::run_on`, woken by any
-//! robot's command and the recorder's progress): the watchdog's checks when due, then as many
-//! lockstep ticks as the commands allow, or the realtime tick that is due. The harness's watch
-//! timer is set to the next of the realtime deadline and the watchdog.
+//! The plant's step on the process harness (`formation_ipc::harness::run_on`; in lockstep woken
+//! by any robot's command and the recorder's progress, in realtime by its deadlines): the
+//! watchdog's checks when due, then as many lockstep ticks as the commands allow, or the
+//! realtime tick that is due. The harness's watch timer is set to [`Wake::next_ns`].
 
 use crate::tick::{Loop, NODE_SCAN, WATCHDOG};
 use formation_core::scenario::TimingMode;

@@ -1,13 +1,15 @@
-//! The loop every input-driven process runs on (`obstacle-sensor`, `leader`, `follower`, and
-//! the benchmark floor's roles of them): one listened-to input whose event wakes the process,
-//! other inputs read as latest values, and one watch timer re-armed on every wake-up.
+//! The loop every process runs on (`plant`, `obstacle-sensor`, `leader`, `follower`, and the
+//! benchmark floor's roles of them): the listened-to inputs whose events wake the process (one,
+//! or the lockstep plant's two, or none for the realtime plant), other inputs read as latest
+//! values, and one watch timer set to the time the step asks for.
 //!
-//! The wake-up policy, written once: the process sleeps in its WaitSet until the trigger's
-//! event or the watch timer; each wake-up acknowledges what fired, drains the trigger's
+//! The wake-up policy, written once: the process sleeps in its WaitSet until a trigger's event
+//! or the watch timer; each wake-up acknowledges the timer if it fired, drains every trigger's
 //! notifications and calls the process's [`Step`], which reads its inputs, does its tick if it
-//! has one, and says when to look again at the latest. The timer fires only when the trigger
-//! is late (pacing a wait, a brake, a retry), and it bounds the cost of a lost iceoryx2
-//! notification (SPEC §9) to one such wait. The first error ends the loop and is returned;
+//! has one, and says when to look again at the latest. For an input-driven process the timer
+//! fires only when the trigger is late (pacing a wait, a brake, a retry), and it bounds the
+//! cost of a lost iceoryx2 notification (SPEC §9) to one such wait; for the realtime plant it
+//! is the tick's deadline. The first error ends the loop and is returned;
 //! SIGTERM or SIGINT end it with `Ok`.
 
 use crate::messages::CopyUsed;
