@@ -207,7 +207,7 @@ pub struct ScalingRow {
     /// The realtime run's tick period error p99 (µs).
     pub realtime_period_error_p99_us: f64,
     /// The realtime run's loop-closure p99 (µs): none since the scaling section's realtime runs
-    /// stopped timing it (a plant that times it wakes on every command; see `real_run_timed`).
+    /// stopped timing it (a plant that times it wakes on every command; see `real_run`).
     pub realtime_loop_p99_us: Option<f64>,
     /// CPU of the realtime run's process tree over its wall time (%, 100 = one core).
     pub cpu_percent: f64,
@@ -287,26 +287,13 @@ fn cpu_sum(c: &[(String, f64)]) -> f64 {
     c.iter().map(|c| c.1).filter(|c| c.is_finite()).sum()
 }
 
-/// A real run that must not stall, its plant timing the loop closure (`plant
-/// --latency-histogram`).
-fn real_run(
-    bin_dir: &Path,
-    scenario: &str,
-    mode: Mode,
-    duration: f64,
-    tag: usize,
-    stall: Duration,
-    set: &[String],
-) -> anyhow::Result<RealOutcome> {
-    real_run_timed(bin_dir, scenario, mode, duration, tag, stall, true, set)
-}
-
-/// [`real_run`], the loop closure timed or not. A realtime plant that times it wakes on every
-/// robot's command (to see when the last is in); one that does not, as in `formation run`, wakes
-/// only at its deadlines. The scaling section's realtime runs are the latter: what is measured
-/// there is the system as it is run.
+/// A real run that must not stall. With `timed` its plant times the loop closure (`plant
+/// --latency-histogram`): a realtime plant that does wakes on every robot's command (to see when
+/// the last is in); one that does not, as in `formation run`, wakes only at its deadlines. The
+/// scaling section's realtime runs are the latter: what is measured there is the system as it
+/// is run.
 #[allow(clippy::too_many_arguments)]
-fn real_run_timed(
+fn real_run(
     bin_dir: &Path,
     scenario: &str,
     mode: Mode,
@@ -378,8 +365,16 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
         for n in 1..=plan.repeat {
             if !cli.floor_only {
                 p.say(&format!("latency {n}/{}: loop (formation run paper-part3, {} ticks)", plan.repeat, plan.ticks));
-                let r =
-                    real_run(&bin_dir, "paper-part3", Mode::Lockstep, lockstep_duration(plan.ticks), n, stall, &[])?;
+                let r = real_run(
+                    &bin_dir,
+                    "paper-part3",
+                    Mode::Lockstep,
+                    lockstep_duration(plan.ticks),
+                    n,
+                    stall,
+                    true,
+                    &[],
+                )?;
                 p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
                 if let Some(l) = &r.latency {
                     loop_l.merge(l);
@@ -405,7 +400,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             let set: Vec<String> = priority.iter().map(|p| format!("timing.priority={p}")).collect();
             let at = priority.map_or("normal scheduling".to_string(), |p| format!("SCHED_FIFO priority {p}"));
             p.say(&format!("realtime: formation run paper-part3 --mode realtime, {} s, {at}", plan.realtime_s));
-            let r = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.realtime_s, 0, stall, &set)?;
+            let r = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.realtime_s, 0, stall, true, &set)?;
             let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
             p.say(&format!("  {} ticks, {} deadline misses (run {})", r.ticks, rt.deadline_misses, r.run_id));
             let result = RealtimeResult {
@@ -426,7 +421,7 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
 
     if plan.remote {
         p.say(&format!("remote: paper-part3 realtime {} s all on one host", plan.remote_s));
-        let local = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.remote_s, 8000, stall, &[])?;
+        let local = real_run(&bin_dir, "paper-part3", Mode::Realtime, plan.remote_s, 8000, stall, true, &[])?;
         p.say("remote: the same with f2 on host b (two launchers, Zenoh over quic/127.0.0.1)");
         let r = crate::remote::run(&bin_dir, plan.remote_s, startup)?;
         p.say(&format!("  loop p50 {:.0} µs remote, misses {}", r.remote.p50_us, r.misses));
@@ -447,14 +442,22 @@ pub fn main(cli: &Cli) -> anyhow::Result<()> {
             let f = floor_run(&exe, n, plan.scaling_ticks, startup, stall, &p)?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", f.ticks, f.wall_s, f.run_id));
             p.say(&format!("scaling, {n} followers: real, {} lockstep ticks", plan.scaling_ticks));
-            let l =
-                real_run(&bin_dir, &scenario, Mode::Lockstep, lockstep_duration(plan.scaling_ticks), n, stall, &[])?;
+            let l = real_run(
+                &bin_dir,
+                &scenario,
+                Mode::Lockstep,
+                lockstep_duration(plan.scaling_ticks),
+                n,
+                stall,
+                true,
+                &[],
+            )?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", l.ticks, l.wall_s, l.run_id));
             p.say(&format!("scaling, {n} followers: uds, {} lockstep ticks", plan.scaling_ticks));
             let u = uds::run(&exe, n, plan.scaling_ticks, n, stall)?;
             p.say(&format!("  {} ticks in {:.3} s", u.ticks, u.wall_s));
             p.say(&format!("scaling, {n} followers: real, realtime {} s", plan.scaling_realtime_s));
-            let r = real_run_timed(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, false, &[])?;
+            let r = real_run(&bin_dir, &scenario, Mode::Realtime, plan.scaling_realtime_s, n, stall, false, &[])?;
             p.say(&format!("  {} ticks in {:.3} s (run {})", r.ticks, r.wall_s, r.run_id));
             let rt = r.realtime.as_ref().context("the realtime run has no timing")?;
             // Follower-ticks in `secs` of the realtime run.

@@ -35,7 +35,7 @@ pub(crate) struct Loop {
     pub(crate) latest: Vec<Option<CommandWire>>,
     /// When each robot sent its `latest` command (its [`formation_ipc::messages::CommandStamp`]).
     pub(crate) sent_ns: Vec<i64>,
-    /// When tick k's measurements were published.
+    /// When tick k's publishing began (the loop closure and `--latency-histogram` count from it).
     pub(crate) published_ns: i64,
     pub(crate) applied: Vec<CommandWire>,
     /// The tick of each robot's newest command dealt with, applied or rejected (`None` before
@@ -114,6 +114,7 @@ impl Loop {
 
     /// Publishes tick k's measurements and truth.
     pub(crate) fn publish(&mut self, m: &Outlet<Measurement>, t: &Outlet<Truth>) -> anyhow::Result<()> {
+        self.published_ns = transport::now_ns();
         self.plant.measure(&mut self.z);
         self.measurement.tick = self.k;
         self.measurement.robots = self.robots as u32;
@@ -127,7 +128,6 @@ impl Loop {
         }
         // The measurement first: whoever the scan (made from the truth) wakes finds the
         // measurement of its tick already here.
-        self.published_ns = transport::now_ns();
         m.send(&self.measurement)?;
         t.send(&self.truth)?;
         Ok(())

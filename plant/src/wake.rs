@@ -18,8 +18,6 @@ pub(crate) struct Wake<'a> {
     config: &'a iceoryx2::config::Config,
     /// Realtime: the dead-node scan, on a thread of its own so it never delays a tick.
     scan: Option<transport::DeadNodeScan>,
-    /// Tick k's publish time, the histogram and the last tick whose latency is recorded.
-    published_ns: i64,
     latency: Option<Latency>,
     latency_path: Option<&'a Path>,
     latency_tick: Option<u64>,
@@ -43,10 +41,9 @@ impl<'a> Wake<'a> {
         // tick is one period away, not k periods (which froze the run for as long as it had run).
         lp.started_ns = transport::now_ns() - lp.k as i64 * lp.period_ns;
         let latency = latency_path.map(|_| Latency::new());
-        let published_ns = transport::now_ns();
         lp.publish(&ports.measurement, &ports.truth)?;
-        let watchdog_ns = published_ns + WATCHDOG.as_nanos() as i64;
-        Ok(Self { lp, ports, config, scan, published_ns, latency, latency_path, latency_tick: None, watchdog_ns })
+        let watchdog_ns = lp.published_ns + WATCHDOG.as_nanos() as i64;
+        Ok(Self { lp, ports, config, scan, latency, latency_path, latency_tick: None, watchdog_ns })
     }
 
     /// Realtime: when the tick after the published one is due.
@@ -93,7 +90,7 @@ impl Wake<'_> {
         self.lp.poll(&p.commands)?;
         if let Some(h) = self.latency.as_mut() {
             if self.lp.have_all() && self.latency_tick != Some(self.lp.k) {
-                h.record_ns(transport::now_ns() - self.published_ns);
+                h.record_ns(transport::now_ns() - self.lp.published_ns);
                 self.latency_tick = Some(self.lp.k);
             }
         }
@@ -138,7 +135,6 @@ impl Wake<'_> {
         while !self.lp.done && self.lp.have_all() && (!recorder || self.lp.window_open()) {
             self.lp.finish(&p.record, None, false)?;
             if !self.lp.done {
-                self.published_ns = transport::now_ns();
                 self.lp.publish(&p.measurement, &p.truth)?;
             }
         }
@@ -150,10 +146,9 @@ impl Wake<'_> {
         let p = self.ports;
         let due = self.due_ns();
         let late = transport::now_ns() - due;
-        let excused = formation_core::plant::excused(due - self.published_ns, self.lp.period_ns);
+        let excused = formation_core::plant::excused(due - self.lp.published_ns, self.lp.period_ns);
         self.lp.finish(&p.record, Some(late), excused)?;
         if !self.lp.done {
-            self.published_ns = transport::now_ns();
             self.lp.publish(&p.measurement, &p.truth)?;
         }
         Ok(())

@@ -593,10 +593,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
 
     /// Clears the listener's pending notifications.
     pub fn drain_events(&self) -> Result<(), TransportError> {
-        self.listener
-            .try_wait(|_| {})
-            .map(|_| ())
-            .map_err(|error| TransportError::Listen { topic: self.reader.name.clone(), error })
+        drain(&self.listener, &self.reader.name)
     }
 
     /// Calls `f` with every sample waiting, oldest first.
