@@ -353,7 +353,7 @@ impl LeaderController {
             self.discs
                 .extend(scan.iter().map(|o| Disc { centre: crate::sensor::world_position(&est, &o.rel), radius }));
             u = match self.way.command(&est, r.pose.xy(), r.input.x, &self.discs, gains) {
-                Some(c) => c,
+                Some((c, _)) => c,
                 None => {
                     let off = (est.xy() - r.pose.xy()).norm();
                     turn_within_plan(blend.mix(&est, &r, u, gains).0, input(0).y, off)
@@ -523,6 +523,13 @@ const LEADER_ROUTE_FROM: f64 = 3.0;
 /// How far ahead along that way the follower aims (m).
 const ROUTE_LOOKAHEAD: f64 = 0.6;
 
+/// A follower's way round the other robots is taken only if it is at most this much longer
+/// (m) than its way round the obstacles alone. Else it goes the obstacles' way and the safety
+/// layer holds it behind the robots in it until they move on: the way round a pack of
+/// followers led one 2.5 m back and round them (wedge sweep seed 8642 field 3, 4.8 m from its
+/// slot), while the gap it waited at opened within a second.
+const ROBOT_DETOUR: f64 = 1.5;
+
 /// The tracking-law gains matching the LQR gain at the leader's initial speed on a straight
 /// line ([`KanayamaGains::matching`]).
 fn matching_gains(scenario: &Scenario) -> KanayamaGains {
@@ -631,8 +638,22 @@ impl Recovery {
                 .filter(|c| (*c - from).norm() < reach)
                 .map(|c| Disc { centre: *c, radius: self.robot_radius }),
         );
-        match self.way.command(own, goal, reference.input.x, &self.route_discs, &self.gains) {
-            Some(u) => u,
+        let obstacles = self.discs.len();
+        let way = self.way.command(own, goal, reference.input.x, &self.route_discs, &self.gains);
+        let way = match way {
+            // Round the other robots too; a way much longer than round the obstacles alone is
+            // not taken: the robots move on and the safety layer holds this one meanwhile.
+            Some((u, len)) if obstacles < self.route_discs.len() => {
+                match self.way.command(own, goal, reference.input.x, &self.route_discs[..obstacles], &self.gains) {
+                    Some((v, alone)) if len > alone + ROBOT_DETOUR => Some((v, alone)),
+                    None if len > (goal - from).norm() + ROBOT_DETOUR => None,
+                    _ => Some((u, len)),
+                }
+            }
+            way => way,
+        };
+        match way {
+            Some((u, _)) => u,
             None => self.blend.mix(own, reference, u_lqr, &self.gains).0,
         }
     }
@@ -681,14 +702,14 @@ impl WayRound {
         v_r: f64,
         discs: &[Disc],
         gains: &KanayamaGains,
-    ) -> Option<Command> {
+    ) -> Option<(Command, f64)> {
         let from = own.xy();
         if (goal - from).norm() <= self.from || crate::route::clear(from, goal, discs) {
             return None;
         }
         let len = self.router.shortest(from, goal, discs)?;
         let w = along(self.router.path(), ROUTE_LOOKAHEAD);
-        Some(crate::tracking::pursue_via(own, w, len, v_r, gains))
+        Some((crate::tracking::pursue_via(own, w, len, v_r, gains), len))
     }
 }
 
