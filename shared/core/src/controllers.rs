@@ -527,8 +527,13 @@ const ROUTE_LOOKAHEAD: f64 = 0.6;
 /// (m) than its way round the obstacles alone. Else it goes the obstacles' way and the safety
 /// layer holds it behind the robots in it until they move on: the way round a pack of
 /// followers led one 2.5 m back and round them (wedge sweep seed 8642 field 3, 4.8 m from its
-/// slot), while the gap it waited at opened within a second.
-const ROBOT_DETOUR: f64 = 1.5;
+/// slot), while the gap it waited at opened within a second. Chosen on sweep seeds 8642, 2468
+/// and 4040 (200 fields, two-follower and wedge, with and without noise: fields with a
+/// follower beyond 3 m 44 with no such limit, 31 at 3 m, 22 at 1.5, 15 at 0.75, 18 at 0.3; at
+/// 0 it is 32 and three fields are not back at the end: the leader's disc, which a follower
+/// whose slot is beyond it must go round, counts as well); on seeds 31415, 97531 and 12121,
+/// not used to choose it, 29 without and 17 at 0.75.
+const ROBOT_DETOUR: f64 = 0.75;
 
 /// The tracking-law gains matching the LQR gain at the leader's initial speed on a straight
 /// line ([`KanayamaGains::matching`]).
