@@ -1253,6 +1253,26 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_goes_round_the_leader_but_not_round_a_wall_of_robots() {
+        // The slot 2 m ahead, no obstacle. One robot half-way (the leader, its slot beyond
+        // it): the way round it is 0.55 m longer than the straight line, and it is taken. A
+        // wall of five robots across the way: going round its end is 2.3 m longer, so the
+        // follower aims straight at its slot (the tracking law's command) and the safety layer
+        // holds it behind the wall until the robots move on.
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let own = Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let p = |y: f64| Vector2::new(0.0, y);
+        let r = through_points(p(2.0), p(2.01), p(2.02), s.period);
+        let u_lqr = Command::new(1.0, 0.0);
+        let mut rec = Recovery::new(&s);
+        let straight = rec.blend.mix(&own, &r, u_lqr, &rec.gains).0;
+        let leader = rec.command(&own, &r, u_lqr, &[p(1.0)]);
+        assert!(leader.y.abs() > 0.5, "round the leader: {leader:?}, straight on: {straight:?}");
+        let wall: Vec<_> = (-2..=2).map(|i| Vector2::new(0.6 * f64::from(i), 1.0)).collect();
+        assert_eq!(rec.command(&own, &r, u_lqr, &wall), straight);
+    }
+
+    #[test]
     fn a_brief_soft_start_lets_go_within_a_few_ticks_whatever_the_gap() {
         // A held tick (arm_brief) while the law's demand is 6 m/s and 20 rad/s away from the
         // applied command, re-armed every 7 ticks as a loaded machine's misses would: the
