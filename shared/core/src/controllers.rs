@@ -629,7 +629,10 @@ impl Recovery {
     /// point is blocked by an obstacle's disc (from [`ROUTE_FROM`] on), pursuit along the
     /// shortest way round ([`crate::route`], on discs of radius d_s + margin round the obstacles
     /// of the last [`Self::guard`] and round the other robots: a follower whose slot is on the
-    /// far side of the leader goes round it instead of stopping face to face with it).
+    /// far side of the leader goes round it instead of stopping face to face with it). A way
+    /// round the robots more than [`ROBOT_DETOUR`] longer than the way round the obstacles
+    /// alone is not taken: then the obstacles' way (or the blend, if nothing but robots is in
+    /// the way), and the safety layer holds the follower behind the robots.
     fn command(&mut self, own: &Pose, reference: &Reference, u_lqr: Command, others: &[Vector2<f64>]) -> Command {
         let goal = reference.pose.xy();
         let from = own.xy();
