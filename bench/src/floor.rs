@@ -7,7 +7,7 @@ use crate::roles::{RoleKind, robot_names};
 use anyhow::{Context, bail};
 use formation_ipc::messages::{LeaderEvents, Progress, Record};
 use formation_ipc::ports::RecorderPorts;
-use formation_ipc::transport::{self, Role, TransportError, events, ready_id};
+use formation_ipc::transport::{self, Role, Sizing, TransportError, events, ready_id};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::path::Path;
@@ -119,7 +119,8 @@ fn record(
     let cpu0 = procs::thread_cpu_s()?;
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
-    let RecorderPorts { records, leader_events, progress, ready, start, timer } = RecorderPorts::open(&node)?;
+    let RecorderPorts { records, leader_events, progress, ready, start, timer } =
+        RecorderPorts::open(&node, Sizing::followers(followers)?)?;
     let latency_path = std::env::temp_dir().join(format!("formation-bench-{run_id}-latency.json"));
     let _latency_file = TempFile(latency_path.clone());
 

@@ -13,7 +13,7 @@ use formation_ipc::harness::{self, Latest, Step};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Record, RecordRow, Scan, Truth};
 use formation_ipc::ports::PlantPorts;
 use formation_ipc::transport::{
-    self, CommandOutlet, Outlet, RECORD_WINDOW, Role, Topic, TransportError, announce_ready, events,
+    self, CommandOutlet, Outlet, RECORD_WINDOW, Role, Sizing, Topic, TransportError, announce_ready, events,
 };
 
 /// What a role process is told on its command line.
@@ -152,8 +152,9 @@ fn plant(a: &RoleArgs) -> anyhow::Result<()> {
     let robots = a.followers + 1;
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "plant")?;
-    let ports = PlantPorts::open(&node, &robot_names(a.followers))?;
-    announce_ready(&node, Role::Plant)?;
+    let sizing = Sizing::followers(a.followers)?;
+    let ports = PlantPorts::open(&node, &robot_names(a.followers), sizing)?;
+    announce_ready(&node, Role::Plant, sizing)?;
     if !harness::wait_for("start", &ports.start)? {
         return Ok(());
     }
@@ -277,9 +278,10 @@ impl Step for SensorRole {
 fn sensor(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "sensor")?;
-    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, Truth::ZERO)?;
-    let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
-    announce_ready(&node, Role::Sensor)?;
+    let sizing = Sizing::followers(a.followers)?;
+    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, sizing, Truth::ZERO)?;
+    let out = Outlet::<Scan>::open(&node, &Topic::Scan, sizing)?;
+    announce_ready(&node, Role::Sensor, sizing)?;
     let mut role = SensorRole { truth, out, msg: Box::new(Scan::ZERO), last: None };
     let r = harness::run("sensor loop", &wakes, transport::now_ns() + SENSOR_POLL_NS, &mut role);
     if role.last != Some(a.ticks - 1) {
@@ -322,13 +324,14 @@ impl Step for LeaderRole {
 fn leader(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "leader")?;
-    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
-    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, Scan::ZERO)?;
-    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader)?;
+    let sizing = Sizing::followers(a.followers)?;
+    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, sizing, Scan::ZERO)?;
+    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader, sizing)?;
     // Opened like the real leader's; it sends only on IOAA/corrective ticks, the floor never.
-    let _events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
-    let command = CommandOutlet::open(&node, 0, "leader")?;
-    announce_ready(&node, Role::Robot(0))?;
+    let _events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents, sizing)?;
+    let command = CommandOutlet::open(&node, 0, "leader", sizing)?;
+    announce_ready(&node, Role::Robot(0), sizing)?;
     let mut role = LeaderRole {
         measurement,
         scan,
@@ -376,10 +379,11 @@ fn follower(a: &RoleArgs) -> anyhow::Result<()> {
     let name = formation_core::scenario::robot_name(a.index);
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, &name)?;
-    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
-    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, LeaderState::ZERO)?;
-    let command = CommandOutlet::open(&node, a.index, &name)?;
-    announce_ready(&node, Role::Robot(a.index))?;
+    let sizing = Sizing::followers(a.followers)?;
+    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, sizing, LeaderState::ZERO)?;
+    let command = CommandOutlet::open(&node, a.index, &name, sizing)?;
+    announce_ready(&node, Role::Robot(a.index), sizing)?;
     let mut role = FollowerRole { measurement, leader, command, robot: a.index as u32, last: None };
     let r = harness::run("follower loop", &wakes, transport::now_ns() + FOLLOWER_POLL_NS, &mut role);
     if role.last != Some(a.ticks - 1) {

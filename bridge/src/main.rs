@@ -23,7 +23,7 @@ use formation_core::hosts::{Hosts, local_run_id};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
 use formation_ipc::remote::{self, DropReason, Remote};
 use formation_ipc::transport::{
-    self, CommandOutlet, Inlet, Ipc, Outlet, Role, Timer, Topic, TransportError, Wakeup, events,
+    self, CommandOutlet, Inlet, Ipc, Outlet, Role, Sizing, Timer, Topic, TransportError, Wakeup, events,
 };
 use iceoryx2::prelude::*;
 use std::collections::{BTreeMap, VecDeque};
@@ -155,6 +155,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let local = local_run_id(run_id, &args.host);
     transport::check_run_id(&local).with_context(|| format!("run id {run_id} with host {}", args.host))?;
     let robots = scenario.robot_names();
+    let sizing = Sizing::of(&scenario)?;
     let routes = formation_ipc::routes::routes(&hosts, &args.host, &robots);
     let main_host = hosts.main_host().to_string();
     let is_main = main_host == args.host;
@@ -173,15 +174,15 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut command_listener = None;
     for t in &routes.outbound {
         let o = match t {
-            Topic::Measurement => Outbound::Measurement(Inlet::open(&node, t)?),
-            Topic::Scan => Outbound::Scan(Inlet::open(&node, t)?),
-            Topic::Leader => Outbound::Leader(Inlet::open(&node, t)?),
-            Topic::LeaderEvents => Outbound::Events(Inlet::open(&node, t)?),
+            Topic::Measurement => Outbound::Measurement(Inlet::open(&node, t, sizing)?),
+            Topic::Scan => Outbound::Scan(Inlet::open(&node, t, sizing)?),
+            Topic::Leader => Outbound::Leader(Inlet::open(&node, t, sizing)?),
+            Topic::LeaderEvents => Outbound::Events(Inlet::open(&node, t, sizing)?),
             Topic::Command(name) => {
                 if command_listener.is_none() {
-                    command_listener = Some(transport::listener(&node, events::COMMANDS)?);
+                    command_listener = Some(transport::listener(&node, events::COMMANDS, sizing)?);
                 }
-                Outbound::Command(transport::command_subscriber(&node, name)?)
+                Outbound::Command(transport::command_subscriber(&node, name, sizing)?)
             }
             other => anyhow::bail!("{} cannot cross hosts", other.name()),
         };
@@ -200,13 +201,17 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut inbound: BTreeMap<String, (Topic, String, Inbound)> = BTreeMap::new();
     for t in &routes.inbound {
         let i = match t {
-            Topic::Measurement => Inbound::Measurement(Outlet::open(&node, t)?, Box::new(Measurement::ZERO)),
-            Topic::Scan => Inbound::Scan(Outlet::open(&node, t)?, Box::new(Scan::ZERO)),
-            Topic::Leader => Inbound::Leader(Outlet::open(&node, t)?, Box::new(LeaderState::ZERO)),
-            Topic::LeaderEvents => Inbound::Events(Outlet::open(&node, t)?, Box::new(LeaderEvents::ZERO)),
+            Topic::Measurement => Inbound::Measurement(Outlet::open(&node, t, sizing)?, Box::new(Measurement::ZERO)),
+            Topic::Scan => Inbound::Scan(Outlet::open(&node, t, sizing)?, Box::new(Scan::ZERO)),
+            Topic::Leader => Inbound::Leader(Outlet::open(&node, t, sizing)?, Box::new(LeaderState::ZERO)),
+            Topic::LeaderEvents => Inbound::Events(Outlet::open(&node, t, sizing)?, Box::new(LeaderEvents::ZERO)),
             Topic::Command(name) => {
                 let index = robots.iter().position(|r| r == name).context("command of an unknown robot")?;
-                Inbound::Command(CommandOutlet::open(&node, index, name)?, index, CommandWire::zero(index as u32))
+                Inbound::Command(
+                    CommandOutlet::open(&node, index, name, sizing)?,
+                    index,
+                    CommandWire::zero(index as u32),
+                )
             }
             other => anyhow::bail!("{} cannot cross hosts", other.name()),
         };
@@ -276,7 +281,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .map_err(zerr("liveliness token"))?;
     let done_publisher = session.declare_publisher(remote::done_key(run_id)).wait().map_err(zerr("publisher"))?;
 
-    let ready_notifier = if is_main { Some(transport::notifier(&node, events::READY)?) } else { None };
+    let ready_notifier = if is_main { Some(transport::notifier(&node, events::READY, sizing)?) } else { None };
     let local_processes: Vec<String> = host.processes.clone();
     let mut tokens: BTreeMap<String, zenoh::liveliness::LivelinessToken> = BTreeMap::new();
 

@@ -8,7 +8,7 @@ use formation_core::scenario::{SafetyMode, ScenarioError};
 use formation_ipc::harness::{self, Latest};
 use formation_ipc::messages::{LeaderState, Measurement, Scan};
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, CommandOutlet, Role, Topic, announce_ready};
+use formation_ipc::transport::{self, CommandOutlet, Role, Sizing, Topic, announce_ready};
 use std::process::ExitCode;
 use std::time::Duration;
 use step::{Faults, Follower, Ports};
@@ -61,17 +61,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
     formation_ipc::process::realtime_scheduling(&name, &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, &name)?;
+    let sizing = Sizing::of(&scenario)?;
     // One wake-up a tick, on the leader's state: the leader's state of tick k is published after
     // the leader read the measurement and the scan of tick k, so both are in this process's
     // queues when it comes (on one host; from a bridge they may come after it: see `step::RETRY`).
-    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
-    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, LeaderState::ZERO)?;
+    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, sizing, LeaderState::ZERO)?;
     let scan = match scenario.safety.mode {
-        SafetyMode::Filter => Some(Latest::open(&node, &Topic::Scan, Scan::ZERO)?),
+        SafetyMode::Filter => Some(Latest::open(&node, &Topic::Scan, sizing, Scan::ZERO)?),
         SafetyMode::Paper => None,
     };
-    let command = CommandOutlet::open(&node, args.slot, &name)?;
-    announce_ready(&node, Role::Robot(args.slot))?;
+    let command = CommandOutlet::open(&node, args.slot, &name, sizing)?;
+    announce_ready(&node, Role::Robot(args.slot), sizing)?;
 
     let ports = Ports { measurement, leader, scan, command };
     let faults = Faults { delay: Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3), lie_at: args.lie_at };

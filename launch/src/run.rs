@@ -6,7 +6,7 @@ use formation_core::scenario::Scenario;
 use formation_ipc::children::{Children, StartFailure, wait_until_ready};
 use formation_ipc::messages::{LeaderEvents, MAX_ROBOTS, Progress, Record};
 use formation_ipc::ports::RecorderPorts;
-use formation_ipc::transport::{self, Role, Timer, TransportError, events, ready_id};
+use formation_ipc::transport::{self, Role, Sizing, Timer, TransportError, events, ready_id};
 use formation_log::flightlog::{
     CorrectionRecord, EndRecord, FORMAT_VERSION, FaultRecord, LogHeader, LogRecord, LogWriter, RowRecord, TickFrame,
 };
@@ -374,7 +374,8 @@ fn record_run(
     let Settings { startup_timeout, quiet, view } = settings;
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
-    let RecorderPorts { records, leader_events, progress, ready, start, timer } = RecorderPorts::open(&node)?;
+    let RecorderPorts { records, leader_events, progress, ready, start, timer } =
+        RecorderPorts::open(&node, Sizing::of(scenario)?)?;
 
     let names = scenario.robot_names();
     let common = |extra: &[String]| -> Vec<String> {

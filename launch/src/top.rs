@@ -5,7 +5,7 @@
 use anyhow::{Context, bail};
 use formation_core::ioaa::IoaaMode;
 use formation_ipc::messages::{LeaderState, MAX_ROBOTS, Record};
-use formation_ipc::transport::{self, Inlet, Timer, Topic};
+use formation_ipc::transport::{self, Reader, Timer, Topic};
 use iceoryx2::prelude::*;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout};
@@ -264,8 +264,13 @@ pub fn pick_run(run_id: Option<&str>) -> anyhow::Result<String> {
 pub fn top(run_id: &str, once: Option<Duration>, hosts: Option<formation_core::hosts::Hosts>) -> anyhow::Result<()> {
     let config = transport::config(run_id)?;
     let node = transport::node(&config, &format!("top-{}", std::process::id()))?;
-    let records = Inlet::<Record>::open(&node, &Topic::Record).context("attaching to the run's records")?;
-    let leader = Inlet::<LeaderState>::open(&node, &Topic::Leader).context("attaching to the leader state")?;
+    // Read on the timer, never woken: top adds no listener for the plant or the leader to notify.
+    let records = Reader::<Record>::attach(&node, &Topic::Record).context("attaching to the run's records")?;
+    // A host where no process reads the leader state (its leader and followers elsewhere) has none.
+    let leader = match Reader::<LeaderState>::attach(&node, &Topic::Leader) {
+        Err(e) if e.is_missing() => None,
+        r => Some(r.context("attaching to the leader state")?),
+    };
     let timer = Timer::new()?;
     timer.every(Duration::from_millis(200))?;
     let ws = transport::waitset()?;
@@ -293,8 +298,6 @@ pub fn top(run_id: &str, once: Option<Duration>, hosts: Option<formation_core::h
     let mut lbuf = Box::new(LeaderState::ZERO);
     let mut refresh = |s: &mut TopState| -> anyhow::Result<()> {
         timer.ack();
-        records.drain_events()?;
-        leader.drain_events()?;
         let now = Instant::now();
         records.for_each(|r| {
             *buf = *r;
@@ -304,7 +307,9 @@ pub fn top(run_id: &str, once: Option<Duration>, hosts: Option<formation_core::h
         if buf.robots > 0 {
             s.record = Some(buf.clone());
         }
-        if leader.latest(&mut lbuf)? {
+        if let Some(leader) = &leader
+            && leader.latest(&mut lbuf)?
+        {
             s.leader = Some(lbuf.clone());
         }
         if let (Some(prev), Some(r)) = (last.1, &s.record) {

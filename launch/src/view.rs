@@ -99,8 +99,8 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let (server, mut channels) = serve(&opts.scenario, opts.listen)?;
     let config = transport::config(&opts.run_id)?;
     let node = transport::node(&config, &format!("view-{}", std::process::id()))?;
-    let records = Reader::<Record>::open(&node, &Topic::Record).context("attaching to the run's records")?;
-    let events = Reader::<LeaderEvents>::open(&node, &Topic::LeaderEvents).context("attaching to the IOAA events")?;
+    let records = Reader::<Record>::attach(&node, &Topic::Record).context("attaching to the run's records")?;
+    let events = Reader::<LeaderEvents>::attach(&node, &Topic::LeaderEvents).context("attaching to the IOAA events")?;
     let timer = Timer::new()?;
     timer.every(REFRESH)?;
     let ws = transport::waitset()?;

@@ -8,7 +8,7 @@ use clap::Parser;
 use formation_ipc::harness::{self, Latest};
 use formation_ipc::messages::{LeaderEvents, LeaderState, Measurement, Scan};
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, CommandOutlet, Outlet, Role, Topic, announce_ready};
+use formation_ipc::transport::{self, CommandOutlet, Outlet, Role, Sizing, Topic, announce_ready};
 use std::process::ExitCode;
 use step::{GUARD_NS, Leader, Ports};
 
@@ -44,15 +44,16 @@ fn run(args: &Args) -> anyhow::Result<()> {
     formation_ipc::process::realtime_scheduling("leader", &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "leader")?;
+    let sizing = Sizing::of(&scenario)?;
     // One wake-up a tick, on the scan: the plant publishes the measurement of tick k before the
     // truth the sensor scans, so the scan of tick k finds the measurement already here (on one
     // host; from a bridge it may come later: see `step::RETRY_NS`). The measurement is read only.
-    let measurement = Latest::open(&node, &Topic::Measurement, Measurement::ZERO)?;
-    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, Scan::ZERO)?;
-    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader)?;
-    let events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents)?;
-    let command = CommandOutlet::open(&node, 0, "leader")?;
-    announce_ready(&node, Role::Robot(0))?;
+    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, sizing, Scan::ZERO)?;
+    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader, sizing)?;
+    let events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents, sizing)?;
+    let command = CommandOutlet::open(&node, 0, "leader", sizing)?;
+    announce_ready(&node, Role::Robot(0), sizing)?;
 
     let ports = Ports { measurement, scan, state_out, events_out, command };
     let mut leader = Leader::new(ports, &scenario, args.resume_from.as_deref())?;

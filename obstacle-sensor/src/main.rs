@@ -7,7 +7,7 @@ use formation_core::sensor::scan;
 use formation_ipc::harness::{self, Latest, Step};
 use formation_ipc::messages::{Scan, Truth};
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, Outlet, Role, Topic, announce_ready};
+use formation_ipc::transport::{self, Outlet, Role, Sizing, Topic, announce_ready};
 use std::process::ExitCode;
 
 /// The obstacle sensor of a formation run.
@@ -65,9 +65,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
     formation_ipc::process::realtime_scheduling("obstacle-sensor", &scenario);
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "sensor")?;
-    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, Truth::ZERO)?;
-    let out = Outlet::<Scan>::open(&node, &Topic::Scan)?;
-    announce_ready(&node, Role::Sensor)?;
+    let sizing = Sizing::of(&scenario)?;
+    let (truth, wakes) = harness::trigger(&node, &Topic::Truth, sizing, Truth::ZERO)?;
+    let out = Outlet::<Scan>::open(&node, &Topic::Scan, sizing)?;
+    announce_ready(&node, Role::Sensor, sizing)?;
     let mut sensor = Sensor {
         truth,
         out,

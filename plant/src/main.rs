@@ -5,9 +5,8 @@
 use clap::Parser;
 use formation_core::scenario::TimingMode;
 use formation_ipc::harness;
-use formation_ipc::messages::MAX_ROBOTS;
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, Role, announce_ready};
+use formation_ipc::transport::{self, Role, Sizing, announce_ready};
 use std::process::ExitCode;
 
 /// The plant of a formation run.
@@ -58,11 +57,11 @@ fn main() -> ExitCode {
 fn run(args: &Args) -> anyhow::Result<()> {
     let scenario = args.run.scenario()?;
     formation_ipc::process::realtime_scheduling("plant", &scenario);
-    anyhow::ensure!(scenario.followers.len() < MAX_ROBOTS, "too many robots");
+    let sizing = Sizing::of(&scenario)?;
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "plant")?;
-    let ports = Ports::open(&node, &scenario.robot_names())?;
-    announce_ready(&node, Role::Plant)?;
+    let ports = Ports::open(&node, &scenario.robot_names(), sizing)?;
+    announce_ready(&node, Role::Plant, sizing)?;
     if !args.no_wait && args.resume_from.is_none() && !harness::wait_for("start", &ports.start)? {
         return Ok(()); // terminated before the start
     }

@@ -14,7 +14,7 @@
 
 use crate::messages::CopyUsed;
 use crate::process::keep_going;
-use crate::transport::{self, Inlet, Ipc, Reader, Timer, Topic, TransportError};
+use crate::transport::{self, Inlet, Ipc, Reader, Sizing, Timer, Topic, TransportError};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{CallbackProgression, ZeroCopySend};
@@ -30,9 +30,10 @@ pub struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + CopyUsed + 'static> Latest<T> {
-    /// Reads `topic` (never woken by it); `zero` fills the buffer until a sample comes.
-    pub fn open(node: &Node<Ipc>, topic: &Topic, zero: T) -> Result<Self, TransportError> {
-        Ok(Self::from_reader(Reader::open(node, topic)?, zero))
+    /// Reads `topic` of a run of `sizing` (never woken by it); `zero` fills the buffer until a
+    /// sample comes.
+    pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing, zero: T) -> Result<Self, TransportError> {
+        Ok(Self::from_reader(Reader::open(node, topic, sizing)?, zero))
     }
 
     /// A latest value over `reader`.
@@ -54,13 +55,14 @@ impl<T: Debug + ZeroCopySend + CopyUsed + 'static> Latest<T> {
 }
 
 /// The input whose event wakes the process: its latest value (for the step) and its listener
-/// (for [`run`]). `zero` fills the buffer until a sample comes.
+/// (for [`run`]), on `topic` of a run of `sizing`. `zero` fills the buffer until a sample comes.
 pub fn trigger<T: Debug + ZeroCopySend + CopyUsed + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
+    sizing: Sizing,
     zero: T,
 ) -> Result<(Latest<T>, Listener<Ipc>), TransportError> {
-    let (reader, listener) = Inlet::open(node, topic)?.split();
+    let (reader, listener) = Inlet::open(node, topic, sizing)?.split();
     Ok((Latest::from_reader(reader, zero), listener))
 }
 

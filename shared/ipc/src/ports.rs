@@ -3,7 +3,7 @@
 
 use crate::messages::{LeaderEvents, Measurement, Progress, Record, Truth};
 use crate::transport::{
-    self, CommandSubscriber, Inlet, Ipc, Outlet, Timer, Topic, TransportError, command_subscriber, events,
+    self, CommandSubscriber, Inlet, Ipc, Outlet, Sizing, Timer, Topic, TransportError, command_subscriber, events,
 };
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -29,16 +29,16 @@ pub struct PlantPorts {
 }
 
 impl PlantPorts {
-    /// Opens the plant's ports for the robots `names` (leader first).
-    pub fn open(node: &Node<Ipc>, names: &[String]) -> Result<Self, TransportError> {
+    /// Opens the plant's ports for the robots `names` (leader first) of a run of `sizing`.
+    pub fn open(node: &Node<Ipc>, names: &[String], sizing: Sizing) -> Result<Self, TransportError> {
         Ok(Self {
-            measurement: Outlet::open(node, &Topic::Measurement)?,
-            truth: Outlet::open(node, &Topic::Truth)?,
-            record: Outlet::open(node, &Topic::Record)?,
-            progress: Inlet::open(node, &Topic::Progress)?,
-            commands: names.iter().map(|n| command_subscriber(node, n)).collect::<Result<_, _>>()?,
-            wakes: transport::listener(node, events::COMMANDS)?,
-            start: transport::listener(node, events::START)?,
+            measurement: Outlet::open(node, &Topic::Measurement, sizing)?,
+            truth: Outlet::open(node, &Topic::Truth, sizing)?,
+            record: Outlet::open(node, &Topic::Record, sizing)?,
+            progress: Inlet::open(node, &Topic::Progress, sizing)?,
+            commands: names.iter().map(|n| command_subscriber(node, n, sizing)).collect::<Result<_, _>>()?,
+            wakes: transport::listener(node, events::COMMANDS, sizing)?,
+            start: transport::listener(node, events::START, sizing)?,
         })
     }
 }
@@ -62,14 +62,14 @@ pub struct RecorderPorts {
 }
 
 impl RecorderPorts {
-    /// Opens the recorder's ports.
-    pub fn open(node: &Node<Ipc>) -> Result<Self, TransportError> {
+    /// Opens the recorder's ports of a run of `sizing`.
+    pub fn open(node: &Node<Ipc>, sizing: Sizing) -> Result<Self, TransportError> {
         Ok(Self {
-            records: Inlet::open(node, &Topic::Record)?,
-            leader_events: Inlet::open(node, &Topic::LeaderEvents)?,
-            progress: Outlet::open(node, &Topic::Progress)?,
-            ready: transport::listener(node, events::READY)?,
-            start: transport::notifier(node, events::START)?,
+            records: Inlet::open(node, &Topic::Record, sizing)?,
+            leader_events: Inlet::open(node, &Topic::LeaderEvents, sizing)?,
+            progress: Outlet::open(node, &Topic::Progress, sizing)?,
+            ready: transport::listener(node, events::READY, sizing)?,
+            start: transport::notifier(node, events::START, sizing)?,
             timer: Timer::new()?,
         })
     }

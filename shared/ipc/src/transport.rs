@@ -18,6 +18,16 @@
 //! (event id = robot index, or [`RECORDER_EVENT`]). Processes announce themselves on
 //! `formation/ready` (event id [`ready_id`]) and the plant starts on `formation/start`.
 //!
+//! # Sizes
+//! Every service is made for the run's robots, not for [`MAX_ROBOTS`]: each process opens it
+//! with the run's [`Sizing`] (the scenario's robot count), and a publisher's shared memory is
+//! one sample per slot of every subscriber's queue, so it grows with the subscriber count the
+//! service is made for. The topics every robot reads (measurement, scan, leader state) and the
+//! events are made for the run's robots and [`SPARE_PORTS`]; the others (truth, commands,
+//! records, progress, IOAA events), read by the plant, the sensor, the recorder, a bridge and
+//! tools only, for [`SPARE_PORTS`] whatever the run. A tool that watches a run it did not start
+//! ([`Reader::attach`]) opens the topics as they are and never makes one.
+//!
 //! [`Measurement`]: crate::messages::Measurement
 //! [`Truth`]: crate::messages::Truth
 //! [`Scan`]: crate::messages::Scan
@@ -40,7 +50,7 @@ use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::service_name::ServiceNameError;
@@ -64,8 +74,72 @@ pub const RECORDER_EVENT: usize = 200;
 
 /// Largest event id in use.
 const EVENT_ID_MAX: usize = 255;
-/// Ports per service: every robot plus plant, sensor, recorder and a few tools.
-const MAX_PORTS: usize = MAX_ROBOTS + 8;
+
+/// Ports a service has beyond the run's robots: the plant, the sensor, the recorder, a bridge,
+/// `formation top` and `formation view`, and a restarted process whose dead predecessor's port
+/// is not cleaned up yet. The topics no robot reads have this many subscribers at most.
+pub const SPARE_PORTS: usize = 8;
+
+/// How long [`Reader::attach`] waits for a run's topic to appear.
+const ATTACH_WAIT: Duration = Duration::from_secs(2);
+
+/// What a run's services are made for: its robot count (leader included), from the scenario
+/// every process of the run reads. Each process opens the run's services with the same sizing;
+/// iceoryx2 refuses an opener that asks for more ports than the service was made with
+/// ([`TransportError::OpenTopic`], [`TransportError::OpenEvent`], with a hint saying so), and
+/// accepts one that asks for fewer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sizing {
+    robots: usize,
+}
+
+impl Sizing {
+    /// The largest run: [`MAX_ROBOTS`] robots.
+    pub const MAX: Sizing = Sizing { robots: MAX_ROBOTS };
+
+    /// A run of `robots` robots, leader included (1 to [`MAX_ROBOTS`]).
+    pub fn robots(robots: usize) -> Result<Self, TransportError> {
+        if (1..=MAX_ROBOTS).contains(&robots) { Ok(Self { robots }) } else { Err(TransportError::Sizing { robots }) }
+    }
+
+    /// A run of the leader and `followers` followers.
+    pub fn followers(followers: usize) -> Result<Self, TransportError> {
+        Self::robots(followers.saturating_add(1))
+    }
+
+    /// The run of `scenario`.
+    pub fn of(scenario: &formation_core::scenario::Scenario) -> Result<Self, TransportError> {
+        Self::followers(scenario.followers.len())
+    }
+
+    /// The robot count, leader included.
+    pub fn robot_count(self) -> usize {
+        self.robots
+    }
+
+    /// The subscribers `topic`'s service is made for: every robot reads the measurements, the
+    /// scans and the leader state; the other topics have the plant, the sensor, the recorder, a
+    /// bridge and tools as readers.
+    pub fn subscribers(self, topic: &Topic) -> usize {
+        match topic {
+            Topic::Measurement | Topic::Scan | Topic::Leader => self.robots + SPARE_PORTS,
+            Topic::Truth | Topic::LeaderEvents | Topic::Command(_) | Topic::Record | Topic::Progress => SPARE_PORTS,
+        }
+    }
+
+    /// The nodes `topic`'s service is made for: its subscribers, its publisher and a restarted
+    /// one whose dead predecessor is not cleaned up yet.
+    pub fn nodes(self, topic: &Topic) -> usize {
+        self.subscribers(topic) + 2
+    }
+
+    /// The notifiers, listeners and nodes of every event service: each robot notifies
+    /// `formation/commands` and `formation/ready`; the events are small (no payload), so every
+    /// one is made alike.
+    pub fn event_ports(self) -> usize {
+        self.robots + SPARE_PORTS
+    }
+}
 
 /// A transport failure: one variant per operation, each keeping iceoryx2's own error value
 /// (match on it; never on the text) and naming the topic, event or loop it was for. The names
@@ -76,6 +150,12 @@ pub enum TransportError {
     /// The run id cannot name files.
     #[error("run id `{0}`: use 1 to 40 characters from A-Z, a-z, 0-9, '-' and '_'")]
     BadRunId(String),
+    /// A run's services were asked for a robot count no run can have.
+    #[error("services for {robots} robots: a run has 1 to {MAX_ROBOTS} (the leader and up to {} followers)", MAX_ROBOTS - 1)]
+    Sizing {
+        /// The robot count asked for.
+        robots: usize,
+    },
     /// iceoryx2 refused a name (a node's, a file prefix, a root path).
     #[error("{kind} `{name}`: {error:?}")]
     Name {
@@ -113,12 +193,21 @@ pub enum TransportError {
         payload: &'static str,
     },
     /// The event service could not be opened or made.
-    #[error("open event {event}: {error:?}")]
+    #[error("open event {event}: {error:?}{}", event_hint(.error))]
     OpenEvent {
         /// The event.
         event: String,
         /// iceoryx2's error.
         error: EventOpenOrCreateError,
+    },
+    /// A tool could not open a topic of a run it watches (the run has not made it yet, or it
+    /// carries another payload layout).
+    #[error("attach to {topic}: {error:?}{}", attach_hint(.error))]
+    AttachTopic {
+        /// The topic.
+        topic: String,
+        /// iceoryx2's error.
+        error: PublishSubscribeOpenError,
     },
     /// No publisher could be made on a topic.
     #[error("publisher of {topic}: {error:?}{}", publisher_hint(.error))]
@@ -235,18 +324,59 @@ pub enum TransportError {
     },
 }
 
-/// The hint for a service that carries another payload layout under the same type name.
+impl TransportError {
+    /// Whether a tool found no such topic in the run ([`Reader::attach`]): the run has not made
+    /// it (yet), e.g. a host where no process reads it.
+    pub fn is_missing(&self) -> bool {
+        matches!(self, TransportError::AttachTopic { error: PublishSubscribeOpenError::DoesNotExist, .. })
+    }
+}
+
+/// The hint for a service that carries another payload layout under the same type name, or
+/// was made for fewer robots than this process asked for.
 fn incompatible_hint(error: &PublishSubscribeOpenOrCreateError, payload: &str) -> String {
+    use PublishSubscribeOpenError as E;
     match error {
-        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(PublishSubscribeOpenError::IncompatibleTypes) => {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(E::IncompatibleTypes) => {
             format!(
                 " (the service carries a different payload layout under the same type name: a process built from \
                  other sources than this {payload} ; rebuild every process from one tree)"
             )
         }
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            E::DoesNotSupportRequestedAmountOfSubscribers | E::DoesNotSupportRequestedAmountOfNodes,
+        ) => SMALLER_RUN.to_string(),
         _ => String::new(),
     }
 }
+
+/// The hint for an event service made for fewer robots than this process asked for.
+fn event_hint(error: &EventOpenOrCreateError) -> &'static str {
+    use EventOpenError as E;
+    match error {
+        EventOpenOrCreateError::EventOpenError(
+            E::DoesNotSupportRequestedAmountOfNotifiers
+            | E::DoesNotSupportRequestedAmountOfListeners
+            | E::DoesNotSupportRequestedAmountOfNodes,
+        ) => SMALLER_RUN,
+        _ => "",
+    }
+}
+
+/// The hint for a tool that found no such service in the run.
+fn attach_hint(error: &PublishSubscribeOpenError) -> &'static str {
+    match error {
+        PublishSubscribeOpenError::DoesNotExist => " (the run has not made it: is the run still starting, or over?)",
+        PublishSubscribeOpenError::IncompatibleTypes => {
+            " (the service carries a different payload layout: rebuild every process from one tree)"
+        }
+        _ => "",
+    }
+}
+
+/// Why a process may ask a run's service for more ports than it has.
+const SMALLER_RUN: &str = " (the run's services were made for fewer robots than this process's scenario has: give \
+                           every process of a run the same scenario)";
 
 /// The hint for a topic that already has its one publisher (a robot's command topic).
 fn publisher_hint(error: &PublisherCreateError) -> &'static str {
@@ -415,18 +545,20 @@ pub const RECORD_WINDOW: u64 = 256;
 const RECORD_BUFFER: usize = 2 * RECORD_WINDOW as usize;
 
 /// Opens (or creates) a publish-subscribe topic with the project's QoS: one publisher, history
-/// of one for late joiners, safe overflow on (SPEC §9), sized for [`MAX_ROBOTS`].
+/// of one for late joiners, safe overflow on (SPEC §9), ports for the run's `sizing`.
 pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
+    sizing: Sizing,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
-    open_topic_with_header::<T, ()>(node, topic)
+    open_topic_with_header::<T, ()>(node, topic, sizing)
 }
 
 /// [`open_topic`] with a user header `H` in every sample (a command's [`CommandStamp`]).
 pub fn open_topic_with_header<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
+    sizing: Sizing,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, H>, TransportError> {
     let name = topic.name();
     let sn = service_name(&name)?;
@@ -434,8 +566,8 @@ pub fn open_topic_with_header<T: Debug + ZeroCopySend + 'static, H: Debug + Zero
         .publish_subscribe::<T>()
         .user_header::<H>()
         .max_publishers(1)
-        .max_subscribers(MAX_PORTS)
-        .max_nodes(MAX_PORTS)
+        .max_subscribers(sizing.subscribers(topic))
+        .max_nodes(sizing.nodes(topic))
         .history_size(1)
         .subscriber_max_buffer_size(topic.buffer())
         .enable_safe_overflow(true)
@@ -443,14 +575,43 @@ pub fn open_topic_with_header<T: Debug + ZeroCopySend + 'static, H: Debug + Zero
         .map_err(|error| TransportError::OpenTopic { topic: name, error, payload: std::any::type_name::<T>() })
 }
 
-/// Opens (or creates) the event service `name` with the project's QoS.
-pub fn open_event(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, TransportError> {
+/// Opens a topic of a run as its processes made it, asking for no port count: for a tool that
+/// watches a run it did not start and does not know its size (`formation top`, `formation
+/// view`). It never makes the service (one made by a tool would be too small for the run's
+/// processes); it waits up to 2 s for the run to make it.
+pub fn attach_topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
+    let name = topic.name();
+    let sn = service_name(&name)?;
+    let open = || node.service_builder(&sn).publish_subscribe::<T>().open();
+    retry_missing(open, |e| *e == PublishSubscribeOpenError::DoesNotExist)
+        .map_err(|error| TransportError::AttachTopic { topic: name, error })
+}
+
+/// Calls `open` until it succeeds, fails otherwise than `missing`, or [`ATTACH_WAIT`] passed.
+fn retry_missing<F, E>(open: impl Fn() -> Result<F, E>, missing: impl Fn(&E) -> bool) -> Result<F, E> {
+    let until = std::time::Instant::now() + ATTACH_WAIT;
+    loop {
+        match open() {
+            Err(e) if missing(&e) && std::time::Instant::now() < until => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            r => return r,
+        }
+    }
+}
+
+/// Opens (or creates) the event service `name` with the project's QoS and ports for the run's
+/// `sizing`.
+pub fn open_event(node: &Node<Ipc>, name: &str, sizing: Sizing) -> Result<event::PortFactory<Ipc>, TransportError> {
     let sn = service_name(name)?;
     node.service_builder(&sn)
         .event()
-        .max_notifiers(MAX_PORTS)
-        .max_listeners(MAX_PORTS)
-        .max_nodes(MAX_PORTS)
+        .max_notifiers(sizing.event_ports())
+        .max_listeners(sizing.event_ports())
+        .max_nodes(sizing.event_ports())
         .event_id_max_value(EVENT_ID_MAX)
         .open_or_create()
         .map_err(|error| TransportError::OpenEvent { event: name.into(), error })
@@ -480,15 +641,15 @@ pub struct Outlet<T: Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
-    /// Publishes to `topic` and notifies its event.
-    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
+    /// Publishes to `topic` of a run of `sizing` and notifies its event.
+    pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
         let name = topic.name();
-        let factory = open_topic::<T>(node, topic)?;
+        let factory = open_topic::<T>(node, topic, sizing)?;
         let publisher = factory
             .publisher_builder()
             .create()
             .map_err(|error| TransportError::Publisher { topic: name.clone(), error })?;
-        let notifier = notifier(node, &name)?;
+        let notifier = notifier(node, &name, sizing)?;
         Ok(Self { publisher, factory, notifier, name })
     }
 
@@ -533,10 +694,19 @@ pub struct Reader<T: Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
-    /// Subscribes to `topic`.
-    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
-        let name = topic.name();
-        let subscriber = open_topic::<T>(node, topic)?
+    /// Subscribes to `topic` of a run of `sizing`.
+    pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
+        Self::subscribe(open_topic::<T>(node, topic, sizing)?, topic.name())
+    }
+
+    /// Subscribes to `topic` of a run this process did not start, as the run made it
+    /// ([`attach_topic`]).
+    pub fn attach(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
+        Self::subscribe(attach_topic::<T>(node, topic)?, topic.name())
+    }
+
+    fn subscribe(factory: publish_subscribe::PortFactory<Ipc, T, ()>, name: String) -> Result<Self, TransportError> {
+        let subscriber = factory
             .subscriber_builder()
             .create()
             .map_err(|error| TransportError::Subscriber { topic: name.clone(), error })?;
@@ -579,10 +749,10 @@ pub struct Inlet<T: Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
-    /// Subscribes to `topic` and listens to its event.
-    pub fn open(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
-        let reader = Reader::open(node, topic)?;
-        let listener = listener(node, &reader.name)?;
+    /// Subscribes to `topic` of a run of `sizing` and listens to its event.
+    pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
+        let reader = Reader::open(node, topic, sizing)?;
+        let listener = listener(node, &reader.name, sizing)?;
         Ok(Self { reader, listener })
     }
 
@@ -610,17 +780,25 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     }
 }
 
-/// A notifier on one of the [`events`].
-pub fn notifier(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, TransportError> {
-    open_event(node, name)?
+/// A notifier on one of the [`events`] (or a topic's) of a run of `sizing`.
+pub fn notifier(
+    node: &Node<Ipc>,
+    name: &str,
+    sizing: Sizing,
+) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, TransportError> {
+    open_event(node, name, sizing)?
         .notifier_builder()
         .create()
         .map_err(|error| TransportError::Notifier { event: name.into(), error })
 }
 
-/// A listener on one of the [`events`].
-pub fn listener(node: &Node<Ipc>, name: &str) -> Result<iceoryx2::port::listener::Listener<Ipc>, TransportError> {
-    open_event(node, name)?
+/// A listener on one of the [`events`] (or a topic's) of a run of `sizing`.
+pub fn listener(
+    node: &Node<Ipc>,
+    name: &str,
+    sizing: Sizing,
+) -> Result<iceoryx2::port::listener::Listener<Ipc>, TransportError> {
+    open_event(node, name, sizing)?
         .listener_builder()
         .create()
         .map_err(|error| TransportError::Listener { event: name.into(), error })
@@ -741,16 +919,16 @@ pub struct CommandOutlet {
 }
 
 impl CommandOutlet {
-    /// Opens robot `index`'s (`name`'s) command topic. Fails if another process already
-    /// publishes on it.
-    pub fn open(node: &Node<Ipc>, index: usize, name: &str) -> Result<Self, TransportError> {
+    /// Opens robot `index`'s (`name`'s) command topic of a run of `sizing`. Fails if another
+    /// process already publishes on it.
+    pub fn open(node: &Node<Ipc>, index: usize, name: &str, sizing: Sizing) -> Result<Self, TransportError> {
         let topic = Topic::Command(name.to_string());
         let tn = topic.name();
-        let publisher = open_topic_with_header::<CommandWire, CommandStamp>(node, &topic)?
+        let publisher = open_topic_with_header::<CommandWire, CommandStamp>(node, &topic, sizing)?
             .publisher_builder()
             .create()
             .map_err(|error| TransportError::Publisher { topic: tn.clone(), error })?;
-        let notifier = notifier(node, events::COMMANDS)?;
+        let notifier = notifier(node, events::COMMANDS, sizing)?;
         Ok(Self { publisher, notifier, id: EventId::new(index), name: tn })
     }
 
@@ -770,19 +948,19 @@ impl CommandOutlet {
 /// The plant's (and a bridge's) side of a robot's command topic.
 pub type CommandSubscriber = Subscriber<Ipc, CommandWire, CommandStamp>;
 
-/// A subscriber to a robot's command topic (the plant's side).
-pub fn command_subscriber(node: &Node<Ipc>, name: &str) -> Result<CommandSubscriber, TransportError> {
+/// A subscriber to a robot's command topic of a run of `sizing` (the plant's side).
+pub fn command_subscriber(node: &Node<Ipc>, name: &str, sizing: Sizing) -> Result<CommandSubscriber, TransportError> {
     let topic = Topic::Command(name.to_string());
     let tn = topic.name();
-    open_topic_with_header::<CommandWire, CommandStamp>(node, &topic)?
+    open_topic_with_header::<CommandWire, CommandStamp>(node, &topic, sizing)?
         .subscriber_builder()
         .create()
         .map_err(|error| TransportError::Subscriber { topic: tn, error })
 }
 
-/// Announces on `formation/ready` that `role`'s ports are all open.
-pub fn announce_ready(node: &Node<Ipc>, role: Role) -> Result<(), TransportError> {
-    notifier(node, events::READY)?
+/// Announces on `formation/ready` of a run of `sizing` that `role`'s ports are all open.
+pub fn announce_ready(node: &Node<Ipc>, role: Role, sizing: Sizing) -> Result<(), TransportError> {
+    notifier(node, events::READY, sizing)?
         .notify_with_custom_event_id(ready_id(role))
         .map_err(|error| TransportError::Notify { topic: events::READY.into(), error })?;
     Ok(())
@@ -903,7 +1081,7 @@ pub fn wait_and_process<F: FnMut(WaitSetAttachmentId<Ipc>) -> CallbackProgressio
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::LeaderState;
+    use crate::messages::{LeaderState, Truth};
 
     /// A payload with LeaderState's type name and another layout: what an out-of-date build
     /// would publish.
@@ -919,11 +1097,54 @@ mod tests {
         let run = format!("t{}-layout", std::process::id());
         let cfg = config(&run).unwrap_or_else(|e| panic!("{e}"));
         let n = node(&cfg, "layout-test").unwrap_or_else(|e| panic!("{e}"));
-        let ok = open_topic::<LeaderState>(&n, &Topic::Leader);
+        let sizing = Sizing::followers(2).unwrap_or_else(|e| panic!("{e}"));
+        let ok = open_topic::<LeaderState>(&n, &Topic::Leader, sizing);
         assert!(ok.is_ok(), "{:?}", ok.err());
-        let err = open_topic::<OldLeaderState>(&n, &Topic::Leader).err().map(|e| e.to_string()).unwrap_or_default();
+        let err =
+            open_topic::<OldLeaderState>(&n, &Topic::Leader, sizing).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(err.contains("formation/leader") && err.contains("different payload layout"), "{err}");
         drop(ok);
+        drop(n);
+        let _ = remove_namespace(&run);
+        assert!(namespace_files(&run).is_empty());
+    }
+
+    /// A 2-follower run's services take its 3 robots and the spare ports, and no more; a process
+    /// of a bigger run is refused with the reason, one of a smaller run is not; a tool attaches
+    /// to what the run made and never makes a service itself.
+    #[test]
+    fn services_are_made_for_the_run_and_refuse_a_bigger_one() {
+        use crate::messages::{Measurement, Record};
+        use iceoryx2::prelude::PortFactory;
+        let run = format!("t{}-sizing", std::process::id());
+        let cfg = config(&run).unwrap_or_else(|e| panic!("{e}"));
+        let n = node(&cfg, "sizing-test").unwrap_or_else(|e| panic!("{e}"));
+        let size = |f| Sizing::followers(f).unwrap_or_else(|e| panic!("{e}"));
+        let two = size(2);
+        let m = open_topic::<Measurement>(&n, &Topic::Measurement, two).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(m.static_config().max_subscribers(), 3 + SPARE_PORTS);
+        let subscribers: Vec<_> = (0..3 + SPARE_PORTS).map(|_| m.subscriber_builder().create()).collect();
+        assert!(subscribers.iter().all(Result::is_ok));
+        assert!(m.subscriber_builder().create().is_err(), "more subscribers than the run was made for");
+        drop(subscribers);
+        let bigger = open_topic::<Measurement>(&n, &Topic::Measurement, size(3)).err().map(|e| e.to_string());
+        assert!(bigger.as_deref().is_some_and(|e| e.contains("made for fewer robots")), "{bigger:?}");
+        assert!(open_topic::<Measurement>(&n, &Topic::Measurement, size(1)).is_ok());
+        let e = open_event(&n, events::COMMANDS, two).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(e.static_config().max_notifiers(), 3 + SPARE_PORTS);
+        let bigger = open_event(&n, events::COMMANDS, size(3)).err().map(|e| e.to_string());
+        assert!(bigger.as_deref().is_some_and(|e| e.contains("made for fewer robots")), "{bigger:?}");
+        // The records are read by the recorder and tools, not by the robots: their size does not
+        // grow with the run.
+        let r = open_topic::<Record>(&n, &Topic::Record, Sizing::MAX).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(r.static_config().max_subscribers(), SPARE_PORTS);
+        // A tool attaches as the run made it, asking for nothing.
+        assert!(Reader::<Measurement>::attach(&n, &Topic::Measurement).is_ok());
+        let missing = Reader::<Truth>::attach(&n, &Topic::Truth).err();
+        assert!(missing.as_ref().is_some_and(TransportError::is_missing), "{missing:?}");
+        assert!(Sizing::robots(0).is_err() && Sizing::robots(MAX_ROBOTS + 1).is_err());
+        assert!(Sizing::followers(MAX_ROBOTS - 1).is_ok_and(|s| s == Sizing::MAX));
+        drop((m, e, r));
         drop(n);
         let _ = remove_namespace(&run);
         assert!(namespace_files(&run).is_empty());

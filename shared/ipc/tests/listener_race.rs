@@ -53,8 +53,8 @@ fn a_listener_of_many_notifiers_can_stick_and_the_guard_heals_it() {
     let _clean = Namespace(run.clone());
     let cfg = transport::config(&run).unwrap();
     let node = transport::node(&cfg, "listener").unwrap();
-    let listener = transport::listener(&node, "race").unwrap();
-    let probe = transport::notifier(&node, "race").unwrap();
+    let listener = transport::listener(&node, "race", transport::Sizing::MAX).unwrap();
+    let probe = transport::notifier(&node, "race", transport::Sizing::MAX).unwrap();
     let start = Arc::new(Barrier::new(NOTIFIERS + 1));
     let (done, stop) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicBool::new(false)));
     let threads: Vec<_> = (0..NOTIFIERS)
@@ -62,7 +62,7 @@ fn a_listener_of_many_notifiers_can_stick_and_the_guard_heals_it() {
             let (cfg, start, done, stop) = (cfg.clone(), start.clone(), done.clone(), stop.clone());
             std::thread::spawn(move || {
                 let node = transport::node(&cfg, &format!("notifier{i}")).unwrap();
-                let n = transport::notifier(&node, "race").unwrap();
+                let n = transport::notifier(&node, "race", transport::Sizing::MAX).unwrap();
                 loop {
                     start.wait();
                     if stop.load(Ordering::SeqCst) {

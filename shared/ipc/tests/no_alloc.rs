@@ -45,15 +45,16 @@ fn sending_and_reading_the_per_tick_payloads_allocates_no_more_than_iceoryx2_its
     let _clean = Namespace(run.clone());
     let cfg = transport::config(&run).unwrap();
     let node = transport::node(&cfg, "alloc-test").unwrap();
-    let m_out = Outlet::<Measurement>::open(&node, &Topic::Measurement).unwrap();
-    let l_out = Outlet::<LeaderState>::open(&node, &Topic::Leader).unwrap();
-    let c_out = CommandOutlet::open(&node, 1, "f1").unwrap();
-    let mut m_in = Latest::open(&node, &Topic::Measurement, Measurement::ZERO).unwrap();
-    let mut l_in = Latest::open(&node, &Topic::Leader, LeaderState::ZERO).unwrap();
-    let commands = transport::command_subscriber(&node, "f1").unwrap();
+    let sizing = transport::Sizing::followers(2).unwrap();
+    let m_out = Outlet::<Measurement>::open(&node, &Topic::Measurement, sizing).unwrap();
+    let l_out = Outlet::<LeaderState>::open(&node, &Topic::Leader, sizing).unwrap();
+    let c_out = CommandOutlet::open(&node, 1, "f1", sizing).unwrap();
+    let mut m_in = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO).unwrap();
+    let mut l_in = Latest::open(&node, &Topic::Leader, sizing, LeaderState::ZERO).unwrap();
+    let commands = transport::command_subscriber(&node, "f1", sizing).unwrap();
     // iceoryx2 0.10 itself allocates once per loan (`ChunkMutSharedState::new` in
     // `Publisher::loan_uninit`; `send_copy` loans too): measured on a bare publisher here.
-    let raw = transport::open_topic::<Measurement>(&node, &Topic::Command("probe".into())).unwrap();
+    let raw = transport::open_topic::<Measurement>(&node, &Topic::Command("probe".into()), sizing).unwrap();
     let raw = raw.publisher_builder().create().unwrap();
     let bare = |p: &iceoryx2::port::publisher::Publisher<transport::Ipc, Measurement, ()>| {
         p.loan_uninit().unwrap().write_payload(Measurement::ZERO).send().unwrap();
