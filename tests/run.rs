@@ -262,15 +262,15 @@ fn top_shows_a_live_run() {
         std::fs::metadata(l.out.join("flight.log")).is_ok_and(|m| m.len() > 20_000)
     }));
     let id = l.run_id().unwrap();
-    // The run's services are made for its 3 robots, not for the 129 of the largest run: 69 MiB
-    // of (sparse) shared memory, against 1132 MiB when every service was made for 129.
+    // The run's services and payloads are made for its 3 robots, not for the 129 of the largest
+    // run: 4.6 MB of (sparse) shared memory, against 1187 MB when every service was made for 129.
     let shm: u64 = formation_ipc::transport::namespace_files(&id)
         .iter()
         .filter(|p| p.starts_with("/dev/shm"))
         .filter_map(|p| std::fs::metadata(p).ok())
         .map(|m| m.len())
         .sum();
-    assert!(shm > 0 && shm < 100_000_000, "{shm} bytes of shared memory for 3 robots");
+    assert!(shm > 0 && shm < 10_000_000, "{shm} bytes of shared memory for 3 robots");
     let o = formation(&["top", &id, "--once", "0.6"]);
     assert!(o.status.success(), "{}", text(&o));
     let screen = String::from_utf8_lossy(&o.stdout);

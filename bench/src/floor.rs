@@ -188,22 +188,18 @@ fn record(
                 records.drain_events()?;
                 let mut last = None;
                 let mut err = None;
-                records.for_each(|r| {
-                    *buf = *r;
-                    if last_tick.is_some_and(|l| buf.tick <= l) {
+                records.for_each_into(&mut buf, |r| {
+                    if last_tick.is_some_and(|l| r.tick <= l) {
                         return;
                     }
-                    if buf.tick != last_tick.map_or(0, |l| l + 1) && err.is_none() {
-                        err = Some(anyhow::anyhow!(
-                            "record of tick {} after {:?}: records were lost",
-                            buf.tick,
-                            last_tick
-                        ));
+                    if r.tick != last_tick.map_or(0, |l| l + 1) && err.is_none() {
+                        err =
+                            Some(anyhow::anyhow!("record of tick {} after {:?}: records were lost", r.tick, last_tick));
                     }
                     got += 1;
-                    last_tick = Some(buf.tick);
-                    done |= buf.flags & Record::LAST != 0;
-                    last = Some(buf.tick);
+                    last_tick = Some(r.tick);
+                    done |= r.flags & Record::LAST != 0;
+                    last = Some(r.tick);
                 })?;
                 if let Some(e) = err {
                     return Err(e);

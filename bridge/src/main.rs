@@ -21,6 +21,7 @@ use anyhow::Context;
 use clap::Parser;
 use formation_core::hosts::{Hosts, local_run_id};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
+use formation_ipc::payload::Payload;
 use formation_ipc::remote::{self, DropReason, Remote};
 use formation_ipc::transport::{
     self, CommandOutlet, Inlet, Ipc, Outlet, Role, Sizing, Timer, Topic, TransportError, Wakeup, events,
@@ -498,7 +499,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 /// Puts every waiting sample of `inlet` on Zenoh.
-fn forward<T: Remote + std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+fn forward<T: Remote + Payload>(
     inlet: &Inlet<T>,
     scratch: &mut T,
     run_id: &str,
@@ -507,12 +508,11 @@ fn forward<T: Remote + std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend 
 ) -> anyhow::Result<()> {
     inlet.drain_events()?;
     let mut err = None;
-    inlet.for_each(|s| {
+    inlet.for_each_into(scratch, |s| {
         if err.is_some() {
             return;
         }
-        *scratch = *s;
-        err = remote::encode(run_id, scratch, buf).map_err(anyhow::Error::from).and_then(|()| put(buf)).err();
+        err = remote::encode(run_id, s, buf).map_err(anyhow::Error::from).and_then(|()| put(buf)).err();
     })?;
     err.map_or(Ok(()), Err)
 }
@@ -524,7 +524,7 @@ enum Delivery {
 
 /// Checks a sample from Zenoh and publishes it on this host's iceoryx2.
 fn deliver(i: &mut Inbound, run_id: &str, topic: &Topic, bytes: &[u8]) -> Result<(), Delivery> {
-    fn relay<T: Remote + std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+    fn relay<T: Remote + Payload>(
         o: &Outlet<T>,
         m: &mut T,
         run_id: &str,
@@ -532,7 +532,14 @@ fn deliver(i: &mut Inbound, run_id: &str, topic: &Topic, bytes: &[u8]) -> Result
         bytes: &[u8],
     ) -> Result<(), Delivery> {
         remote::decode(run_id, topic, bytes, m).map_err(Delivery::Dropped)?;
-        o.send(m).map_err(|e| Delivery::Failed(e.into()))
+        o.send(m).map_err(|e| match e {
+            // More rows than this run has robots (the slice is sized by the run): it does not
+            // fit, like rows beyond the payload.
+            TransportError::Loan { error: iceoryx2::port::LoanError::ExceedsMaxLoanSize, .. } => {
+                Delivery::Dropped(DropReason::Content)
+            }
+            e => Delivery::Failed(e.into()),
+        })
     }
     match i {
         Inbound::Measurement(o, m) => relay(o, m, run_id, topic, bytes),

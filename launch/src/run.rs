@@ -533,12 +533,11 @@ fn record_run(
                 records.drain_events()?;
                 let mut last = None;
                 let mut err = None;
-                records.for_each(|r| {
-                    *buf = *r;
+                records.for_each_into(&mut buf, |r| {
                     if err.is_none() {
-                        err = rec.on_record(&buf, scenario.time(buf.tick)).err();
+                        err = rec.on_record(r, scenario.time(r.tick)).err();
                     }
-                    last = Some(buf.tick);
+                    last = Some(r.tick);
                 })?;
                 if let Some(e) = err {
                     return Err(e);

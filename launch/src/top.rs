@@ -299,10 +299,7 @@ pub fn top(run_id: &str, once: Option<Duration>, hosts: Option<formation_core::h
     let mut refresh = |s: &mut TopState| -> anyhow::Result<()> {
         timer.ack();
         let now = Instant::now();
-        records.for_each(|r| {
-            *buf = *r;
-            s.absorb(&buf, now);
-        })?;
+        records.for_each_into(&mut buf, |r| s.absorb(r, now))?;
         s.forget_closures(now);
         if buf.robots > 0 {
             s.record = Some(buf.clone());

@@ -111,6 +111,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     );
     let scenario = &opts.scenario;
     let mut buf = Box::new(Record::ZERO);
+    let mut scratch = Box::new(Record::ZERO);
     let mut rows: Vec<RowRecord> = Vec::new();
     let mut status: Vec<u8> = Vec::new();
     let mut last_tick: Option<u64> = None;
@@ -126,7 +127,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
         events.for_each(|e| pending.extend(e.events()))?;
         let mut newest = None;
         let mut err = None;
-        records.for_each(|r| {
+        records.for_each_into(&mut scratch, |r| {
             if last_tick.is_some_and(|k| r.tick <= k) || err.is_some() {
                 return;
             }

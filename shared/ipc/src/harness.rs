@@ -12,24 +12,23 @@
 //! is the tick's deadline. The first error ends the loop and is returned;
 //! SIGTERM or SIGINT end it with `Ok`.
 
-use crate::messages::CopyUsed;
+use crate::payload::Payload;
 use crate::process::keep_going;
 use crate::transport::{self, Inlet, Ipc, Reader, Sizing, Timer, Topic, TransportError};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::{CallbackProgression, ZeroCopySend};
-use std::fmt::Debug;
+use iceoryx2::prelude::CallbackProgression;
 
 /// The newest sample of a topic, kept in its own buffer: [`Latest::refresh`] takes what came
 /// since the last look (the older ones are dropped), [`Latest::get`] gives the newest so far.
 #[derive(Debug)]
-pub struct Latest<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Latest<T: Payload> {
     reader: Reader<T>,
     value: Box<T>,
     have: bool,
 }
 
-impl<T: Debug + ZeroCopySend + CopyUsed + 'static> Latest<T> {
+impl<T: Payload> Latest<T> {
     /// Reads `topic` of a run of `sizing` (never woken by it); `zero` fills the buffer until a
     /// sample comes.
     pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing, zero: T) -> Result<Self, TransportError> {
@@ -56,7 +55,7 @@ impl<T: Debug + ZeroCopySend + CopyUsed + 'static> Latest<T> {
 
 /// The input whose event wakes the process: its latest value (for the step) and its listener
 /// (for [`run`]), on `topic` of a run of `sizing`. `zero` fills the buffer until a sample comes.
-pub fn trigger<T: Debug + ZeroCopySend + CopyUsed + 'static>(
+pub fn trigger<T: Payload>(
     node: &Node<Ipc>,
     topic: &Topic,
     sizing: Sizing,

@@ -4,6 +4,7 @@
 //! is `formation-core`; this crate only carries it.
 //!
 //! - [`messages`]: the payloads that cross processes.
+//! - [`payload`]: how each crosses shared memory: whole, or its fixed fields and the rows in use.
 //! - [`transport`]: iceoryx2 namespaces, services and QoS, the timerfd.
 //! - [`process`]: arguments and exit codes shared by the process binaries.
 //! - [`remote`]: the envelope a bridge sends between hosts.
@@ -17,6 +18,7 @@ pub mod children;
 pub mod harness;
 pub mod latency;
 pub mod messages;
+pub mod payload;
 pub mod ports;
 pub mod process;
 pub mod remote;

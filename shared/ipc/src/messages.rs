@@ -3,7 +3,9 @@
 //! different layout of the same type name is refused when it opens the service.
 //!
 //! Arrays are sized for the largest system ([`MAX_ROBOTS`] robots, [`MAX_OBSTACLES`] obstacles);
-//! `robots` says how many entries are in use.
+//! `robots` says how many entries are in use. The records, the scans and the measurements are
+//! the processes' form only: they cross as their fixed fields and the rows in use
+//! ([`crate::payload`]), so their shared memory is sized by the run.
 
 use formation_core::controllers::{FollowerOutput, LeaderMsg};
 use formation_core::ioaa::{EventKind, IoaaEvent, IoaaMode, Part, SlotState};
@@ -17,11 +19,11 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Leader plus followers.
 pub const MAX_ROBOTS: usize = MAX_FOLLOWERS + 1;
 
-/// Copying a payload out of shared memory: only the rows in use. The arrays are sized for
-/// [`MAX_ROBOTS`] (and [`MAX_OBSTACLES`]), so a whole copy of a scan is 133 kB whatever the
-/// run; a follower of a 2-follower run copies 3 rows of it. Rows past the count in `into` keep
-/// what they held (nothing reads them: every reader goes by the count, which a run never
-/// changes). The default copies the whole value.
+/// Copying a payload that goes whole out of shared memory: only the rows in use. The arrays
+/// are sized for [`MAX_ROBOTS`] (and [`MAX_OBSTACLES`]), so a whole copy of the leader state is
+/// 6 kB whatever the run. Rows past the count in `into` keep what they held (nothing reads
+/// them: every reader goes by the count, which a run never changes). The default copies the
+/// whole value. (The payloads that cross as rows copy theirs in [`crate::payload`].)
 pub trait CopyUsed: Copy {
     /// Copies the rows of `self` in use into `into`.
     fn copy_used(&self, into: &mut Self) {
@@ -32,36 +34,12 @@ pub trait CopyUsed: Copy {
 // Each copy names every field (no `..`), so a field added to a payload is a compile error here
 // until it is copied.
 
-impl CopyUsed for Measurement {
-    fn copy_used(&self, into: &mut Self) {
-        let Measurement { tick, robots, reserved, z, lost, applied } = self;
-        let n = (*robots as usize).min(MAX_ROBOTS);
-        (into.tick, into.robots, into.reserved) = (*tick, *robots, *reserved);
-        into.z[..n].copy_from_slice(&z[..n]);
-        into.lost[..n].copy_from_slice(&lost[..n]);
-        into.applied[..n].copy_from_slice(&applied[..n]);
-    }
-}
-
 impl CopyUsed for Truth {
     fn copy_used(&self, into: &mut Self) {
         let Truth { tick, robots, reserved, s } = self;
         let n = (*robots as usize).min(MAX_ROBOTS);
         (into.tick, into.robots, into.reserved) = (*tick, *robots, *reserved);
         into.s[..n].copy_from_slice(&s[..n]);
-    }
-}
-
-impl CopyUsed for Scan {
-    fn copy_used(&self, into: &mut Self) {
-        let Scan { tick, robots, counts, readings } = self;
-        let n = (*robots as usize).min(MAX_ROBOTS);
-        (into.tick, into.robots) = (*tick, *robots);
-        into.counts[..n].copy_from_slice(&counts[..n]);
-        for (to, (from, &c)) in into.readings[..n].iter_mut().zip(readings[..n].iter().zip(&counts[..n])) {
-            let c = (c as usize).min(MAX_OBSTACLES);
-            to[..c].copy_from_slice(&from[..c]);
-        }
     }
 }
 
@@ -77,25 +55,11 @@ impl CopyUsed for LeaderState {
     }
 }
 
-impl CopyUsed for Record {
-    fn copy_used(&self, into: &mut Self) {
-        let Record { tick, robots, flags, period_error_ns, closure_ns, status, rows } = self;
-        let n = (*robots as usize).min(MAX_ROBOTS);
-        (into.tick, into.robots, into.flags) = (*tick, *robots, *flags);
-        (into.period_error_ns, into.closure_ns) = (*period_error_ns, *closure_ns);
-        into.status[..n].copy_from_slice(&status[..n]);
-        into.rows[..n].copy_from_slice(&rows[..n]);
-    }
-}
-
 impl CopyUsed for LeaderEvents {}
-impl CopyUsed for CommandWire {}
 impl CopyUsed for Progress {}
 
 /// plant → robots: each robot's measurement Q_k (row 0 the leader, then f1, f2, …).
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[type_name("formation.v1.Measurement")]
+#[derive(Debug, Clone, Copy)]
 pub struct Measurement {
     /// Tick k.
     pub tick: u64,
@@ -142,9 +106,7 @@ pub struct Reading {
 }
 
 /// sensor → robots: every robot's obstacle scan within d_l.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[type_name("formation.v1.Scan")]
+#[derive(Debug, Clone, Copy)]
 pub struct Scan {
     /// Tick k.
     pub tick: u64,
@@ -290,9 +252,7 @@ pub struct RecordRow {
 }
 
 /// plant → recorder: everything of tick k.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[type_name("formation.v1.Record")]
+#[derive(Debug, Clone, Copy)]
 pub struct Record {
     /// Tick k.
     pub tick: u64,
@@ -560,43 +520,6 @@ mod tests {
 
     #[test]
     fn a_copy_of_the_rows_in_use_equals_the_payload_in_them() {
-        let mut scan = Scan::ZERO;
-        scan.tick = 7;
-        scan.robots = 3;
-        scan.counts[..3].copy_from_slice(&[0, 2, 1]);
-        for (i, row) in scan.readings.iter_mut().enumerate() {
-            for (j, r) in row.iter_mut().enumerate() {
-                *r = Reading { id: j as u32, reserved: 0, rel: [i as f64, j as f64, 1.0] };
-            }
-        }
-        let mut into = Scan::ZERO;
-        scan.copy_used(&mut into);
-        assert_eq!((into.tick, into.robots, &into.counts[..3]), (7, 3, &[0, 2, 1][..]));
-        for i in 0..3 {
-            let c = scan.counts[i] as usize;
-            assert_eq!(
-                into.readings[i][..c].iter().map(|r| r.rel).collect::<Vec<_>>(),
-                scan.readings[i][..c].iter().map(|r| r.rel).collect::<Vec<_>>()
-            );
-        }
-        // What is not in use is not copied.
-        assert_eq!(into.readings[0][0].rel, [0.0; 3]);
-        assert_eq!(into.readings[3][0].rel, [0.0; 3]);
-
-        let mut m = Measurement::ZERO;
-        (m.tick, m.robots) = (9, 2);
-        m.z[1] = [1.0, 2.0, 3.0];
-        m.lost[1] = 1;
-        m.applied[1] = [0.5, 0.1];
-        m.z[2] = [5.0; 3];
-        let mut into = Measurement::ZERO;
-        m.copy_used(&mut into);
-        assert_eq!(
-            (into.tick, into.robots, into.z[1], into.lost[1], into.applied[1]),
-            (9, 2, [1.0, 2.0, 3.0], 1, [0.5, 0.1])
-        );
-        assert_eq!(into.z[2], [0.0; 3]);
-
         let mut l = LeaderState::ZERO;
         (l.tick, l.followers, l.mode) = (4, 1, 3);
         l.u_next = [1.0, 0.2];

@@ -25,8 +25,9 @@
 //! service is made for. The topics every robot reads (measurement, scan, leader state) and the
 //! events are made for the run's robots and [`SPARE_PORTS`]; the others (truth, commands,
 //! records, progress, IOAA events), read by the plant, the sensor, the recorder, a bridge and
-//! tools only, for [`SPARE_PORTS`] whatever the run. A tool that watches a run it did not start
-//! ([`Reader::attach`]) opens the topics as they are and never makes one.
+//! tools only, for [`SPARE_PORTS`] whatever the run. The payloads that grow with the robots
+//! cross as a slice as long as the run has robots ([`crate::payload`]). A tool that watches a
+//! run it did not start ([`Reader::attach`]) opens the topics as they are and never makes one.
 //!
 //! [`Measurement`]: crate::messages::Measurement
 //! [`Truth`]: crate::messages::Truth
@@ -37,7 +38,8 @@
 //! [`Record`]: crate::messages::Record
 //! [`Progress`]: crate::messages::Progress
 
-use crate::messages::{CommandStamp, CommandWire, CopyUsed, MAX_ROBOTS};
+use crate::messages::{CommandStamp, CommandWire, MAX_ROBOTS};
+use crate::payload::{self, Payload, SendFailure};
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::listener::ListenerWaitError;
@@ -51,7 +53,9 @@ use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
-use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    Builder as PublishSubscribeBuilder, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::service_name::ServiceNameError;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetGuard, WaitSetRunError};
@@ -562,30 +566,64 @@ pub fn open_topic_with_header<T: Debug + ZeroCopySend + 'static, H: Debug + Zero
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, H>, TransportError> {
     let name = topic.name();
     let sn = service_name(&name)?;
-    node.service_builder(&sn)
-        .publish_subscribe::<T>()
-        .user_header::<H>()
+    qos(node.service_builder(&sn).publish_subscribe::<T>().user_header::<H>(), topic, sizing)
+        .open_or_create()
+        .map_err(|error| TransportError::OpenTopic { topic: name, error, payload: std::any::type_name::<T>() })
+}
+
+/// [`open_topic_with_header`] for a payload that is a slice of `R` (as long as the run has
+/// robots; `crate::payload`) after a user header `H`.
+pub fn open_rows_topic<R: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+    sizing: Sizing,
+) -> Result<publish_subscribe::PortFactory<Ipc, [R], H>, TransportError> {
+    let name = topic.name();
+    let sn = service_name(&name)?;
+    qos(node.service_builder(&sn).publish_subscribe::<[R]>().user_header::<H>(), topic, sizing)
+        .open_or_create()
+        .map_err(|error| TransportError::OpenTopic { topic: name, error, payload: std::any::type_name::<[R]>() })
+}
+
+/// The project's QoS of `topic` in a run of `sizing`: one publisher, history of one for late
+/// joiners, safe overflow on (SPEC §9), ports for the run.
+fn qos<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
+    builder: PublishSubscribeBuilder<P, H, Ipc>,
+    topic: &Topic,
+    sizing: Sizing,
+) -> PublishSubscribeBuilder<P, H, Ipc> {
+    builder
         .max_publishers(1)
         .max_subscribers(sizing.subscribers(topic))
         .max_nodes(sizing.nodes(topic))
         .history_size(1)
         .subscriber_max_buffer_size(topic.buffer())
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|error| TransportError::OpenTopic { topic: name, error, payload: std::any::type_name::<T>() })
 }
 
 /// Opens a topic of a run as its processes made it, asking for no port count: for a tool that
 /// watches a run it did not start and does not know its size (`formation top`, `formation
 /// view`). It never makes the service (one made by a tool would be too small for the run's
 /// processes); it waits up to 2 s for the run to make it.
-pub fn attach_topic<T: Debug + ZeroCopySend + 'static>(
+pub fn attach_topic<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     topic: &Topic,
-) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
+) -> Result<publish_subscribe::PortFactory<Ipc, T, H>, TransportError> {
     let name = topic.name();
     let sn = service_name(&name)?;
-    let open = || node.service_builder(&sn).publish_subscribe::<T>().open();
+    let open = || node.service_builder(&sn).publish_subscribe::<T>().user_header::<H>().open();
+    retry_missing(open, |e| *e == PublishSubscribeOpenError::DoesNotExist)
+        .map_err(|error| TransportError::AttachTopic { topic: name, error })
+}
+
+/// [`attach_topic`] for a payload that is a slice of `R` after a user header `H`.
+pub fn attach_rows_topic<R: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic,
+) -> Result<publish_subscribe::PortFactory<Ipc, [R], H>, TransportError> {
+    let name = topic.name();
+    let sn = service_name(&name)?;
+    let open = || node.service_builder(&sn).publish_subscribe::<[R]>().user_header::<H>().open();
     retry_missing(open, |e| *e == PublishSubscribeOpenError::DoesNotExist)
         .map_err(|error| TransportError::AttachTopic { topic: name, error })
 }
@@ -633,22 +671,20 @@ pub mod events {
 
 /// A publisher and the notifier of its topic's event.
 #[derive(Debug)]
-pub struct Outlet<T: Debug + ZeroCopySend + 'static> {
-    publisher: Publisher<Ipc, T, ()>,
-    factory: publish_subscribe::PortFactory<Ipc, T, ()>,
+pub struct Outlet<T: Payload> {
+    publisher: payload::Pub<T>,
+    factory: payload::Factory<T>,
     notifier: iceoryx2::port::notifier::Notifier<Ipc>,
     name: String,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
+impl<T: Payload> Outlet<T> {
     /// Publishes to `topic` of a run of `sizing` and notifies its event.
     pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
         let name = topic.name();
-        let factory = open_topic::<T>(node, topic, sizing)?;
-        let publisher = factory
-            .publisher_builder()
-            .create()
-            .map_err(|error| TransportError::Publisher { topic: name.clone(), error })?;
+        let factory = T::open(node, topic, sizing)?;
+        let publisher =
+            T::publisher(&factory, sizing).map_err(|error| TransportError::Publisher { topic: name.clone(), error })?;
         let notifier = notifier(node, &name, sizing)?;
         Ok(Self { publisher, factory, notifier, name })
     }
@@ -676,36 +712,36 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
             .map_err(|error| TransportError::Connections { topic: self.name.clone(), error })
     }
 
-    /// Sends without notifying.
+    /// Sends without notifying (the rows in use: [`Payload`]).
     pub fn send_quiet(&self, value: &T) -> Result<(), TransportError> {
-        let s =
-            self.publisher.loan_uninit().map_err(|error| TransportError::Loan { topic: self.name.clone(), error })?;
-        s.write_payload(*value).send().map_err(|error| TransportError::Send { topic: self.name.clone(), error })?;
-        Ok(())
+        T::send(&self.publisher, value).map_err(|e| match e {
+            SendFailure::Loan(error) => TransportError::Loan { topic: self.name.clone(), error },
+            SendFailure::Send(error) => TransportError::Send { topic: self.name.clone(), error },
+        })
     }
 }
 
 /// A subscriber without a listener: read when something else wakes the process, never woken
 /// itself (no datagram is sent to it: the publisher's notify reaches only listeners).
 #[derive(Debug)]
-pub struct Reader<T: Debug + ZeroCopySend + 'static> {
-    subscriber: Subscriber<Ipc, T, ()>,
+pub struct Reader<T: Payload> {
+    subscriber: payload::Sub<T>,
     name: String,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
+impl<T: Payload> Reader<T> {
     /// Subscribes to `topic` of a run of `sizing`.
     pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
-        Self::subscribe(open_topic::<T>(node, topic, sizing)?, topic.name())
+        Self::subscribe(T::open(node, topic, sizing)?, topic.name())
     }
 
     /// Subscribes to `topic` of a run this process did not start, as the run made it
     /// ([`attach_topic`]).
     pub fn attach(node: &Node<Ipc>, topic: &Topic) -> Result<Self, TransportError> {
-        Self::subscribe(attach_topic::<T>(node, topic)?, topic.name())
+        Self::subscribe(T::attach(node, topic)?, topic.name())
     }
 
-    fn subscribe(factory: publish_subscribe::PortFactory<Ipc, T, ()>, name: String) -> Result<Self, TransportError> {
+    fn subscribe(factory: payload::Factory<T>, name: String) -> Result<Self, TransportError> {
         let subscriber = factory
             .subscriber_builder()
             .create()
@@ -713,7 +749,34 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
         Ok(Self { subscriber, name })
     }
 
-    /// Calls `f` with every sample waiting, oldest first.
+    /// Calls `f` with every sample waiting, oldest first, each copied into `into` (its rows in
+    /// use: [`Payload::copy_out`]).
+    pub fn for_each_into(&self, into: &mut T, mut f: impl FnMut(&T)) -> Result<(), TransportError> {
+        let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
+        while let Some(s) = T::receive(&self.subscriber).map_err(fail)? {
+            T::copy_out(&s, into);
+            f(into);
+        }
+        Ok(())
+    }
+
+    /// Copies the newest waiting sample into `into` (its rows in use), if any; returns whether
+    /// one came. Older waiting samples are released uncopied.
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
+        let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
+        let mut newest = None;
+        while let Some(s) = T::receive(&self.subscriber).map_err(fail)? {
+            newest = Some(s);
+        }
+        if let Some(s) = &newest {
+            T::copy_out(s, into);
+        }
+        Ok(newest.is_some())
+    }
+}
+
+impl<T: Payload<Wire = T, Header = ()> + ZeroCopySend> Reader<T> {
+    /// Calls `f` with every sample waiting, oldest first, in place (a payload that goes whole).
     pub fn for_each(&self, mut f: impl FnMut(&T)) -> Result<(), TransportError> {
         let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
         while let Some(s) = self.subscriber.receive().map_err(fail)? {
@@ -721,34 +784,17 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
         }
         Ok(())
     }
-
-    /// Copies the newest waiting sample into `into` (its rows in use: [`CopyUsed`]), if any;
-    /// returns whether one came. Older waiting samples are released uncopied.
-    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError>
-    where
-        T: CopyUsed,
-    {
-        let fail = |error| TransportError::Receive { topic: self.name.clone(), error };
-        let mut newest = None;
-        while let Some(s) = self.subscriber.receive().map_err(fail)? {
-            newest = Some(s);
-        }
-        if let Some(s) = &newest {
-            s.payload().copy_used(into);
-        }
-        Ok(newest.is_some())
-    }
 }
 
 /// A subscriber and the listener of its topic's event.
 #[derive(Debug)]
-pub struct Inlet<T: Debug + ZeroCopySend + 'static> {
+pub struct Inlet<T: Payload> {
     reader: Reader<T>,
     /// The listener to attach to a WaitSet.
     pub listener: iceoryx2::port::listener::Listener<Ipc>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+impl<T: Payload> Inlet<T> {
     /// Subscribes to `topic` of a run of `sizing` and listens to its event.
     pub fn open(node: &Node<Ipc>, topic: &Topic, sizing: Sizing) -> Result<Self, TransportError> {
         let reader = Reader::open(node, topic, sizing)?;
@@ -766,17 +812,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
         drain(&self.listener, &self.reader.name)
     }
 
-    /// Calls `f` with every sample waiting, oldest first.
-    pub fn for_each(&self, f: impl FnMut(&T)) -> Result<(), TransportError> {
-        self.reader.for_each(f)
+    /// Calls `f` with every sample waiting, oldest first, each copied into `into`.
+    pub fn for_each_into(&self, into: &mut T, f: impl FnMut(&T)) -> Result<(), TransportError> {
+        self.reader.for_each_into(into, f)
     }
 
     /// Copies the newest waiting sample into `into`, if any; returns whether one came.
-    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError>
-    where
-        T: CopyUsed,
-    {
+    pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
         self.reader.latest(into)
+    }
+}
+
+impl<T: Payload<Wire = T, Header = ()> + ZeroCopySend> Inlet<T> {
+    /// Calls `f` with every sample waiting, oldest first, in place.
+    pub fn for_each(&self, f: impl FnMut(&T)) -> Result<(), TransportError> {
+        self.reader.for_each(f)
     }
 }
 
@@ -1121,22 +1171,22 @@ mod tests {
         let n = node(&cfg, "sizing-test").unwrap_or_else(|e| panic!("{e}"));
         let size = |f| Sizing::followers(f).unwrap_or_else(|e| panic!("{e}"));
         let two = size(2);
-        let m = open_topic::<Measurement>(&n, &Topic::Measurement, two).unwrap_or_else(|e| panic!("{e}"));
+        let m = Measurement::open(&n, &Topic::Measurement, two).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(m.static_config().max_subscribers(), 3 + SPARE_PORTS);
         let subscribers: Vec<_> = (0..3 + SPARE_PORTS).map(|_| m.subscriber_builder().create()).collect();
         assert!(subscribers.iter().all(Result::is_ok));
         assert!(m.subscriber_builder().create().is_err(), "more subscribers than the run was made for");
         drop(subscribers);
-        let bigger = open_topic::<Measurement>(&n, &Topic::Measurement, size(3)).err().map(|e| e.to_string());
+        let bigger = Measurement::open(&n, &Topic::Measurement, size(3)).err().map(|e| e.to_string());
         assert!(bigger.as_deref().is_some_and(|e| e.contains("made for fewer robots")), "{bigger:?}");
-        assert!(open_topic::<Measurement>(&n, &Topic::Measurement, size(1)).is_ok());
+        assert!(Measurement::open(&n, &Topic::Measurement, size(1)).is_ok());
         let e = open_event(&n, events::COMMANDS, two).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(e.static_config().max_notifiers(), 3 + SPARE_PORTS);
         let bigger = open_event(&n, events::COMMANDS, size(3)).err().map(|e| e.to_string());
         assert!(bigger.as_deref().is_some_and(|e| e.contains("made for fewer robots")), "{bigger:?}");
         // The records are read by the recorder and tools, not by the robots: their size does not
         // grow with the run.
-        let r = open_topic::<Record>(&n, &Topic::Record, Sizing::MAX).unwrap_or_else(|e| panic!("{e}"));
+        let r = Record::open(&n, &Topic::Record, Sizing::MAX).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(r.static_config().max_subscribers(), SPARE_PORTS);
         // A tool attaches as the run made it, asking for nothing.
         assert!(Reader::<Measurement>::attach(&n, &Topic::Measurement).is_ok());

@@ -3,7 +3,7 @@
 #![allow(unsafe_code)] // the counting allocator
 
 use formation_ipc::harness::Latest;
-use formation_ipc::messages::{CommandWire, LeaderState, Measurement};
+use formation_ipc::messages::{CommandWire, LeaderState, Measurement, Record, Scan};
 use formation_ipc::transport::{self, CommandOutlet, Outlet, Topic};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -52,33 +52,41 @@ fn sending_and_reading_the_per_tick_payloads_allocates_no_more_than_iceoryx2_its
     let mut m_in = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO).unwrap();
     let mut l_in = Latest::open(&node, &Topic::Leader, sizing, LeaderState::ZERO).unwrap();
     let commands = transport::command_subscriber(&node, "f1", sizing).unwrap();
+    let s_out = Outlet::<Scan>::open(&node, &Topic::Scan, sizing).unwrap();
+    let mut s_in = Latest::open(&node, &Topic::Scan, sizing, Scan::ZERO).unwrap();
+    let r_out = Outlet::<Record>::open(&node, &Topic::Record, sizing).unwrap();
+    let r_in = transport::Reader::<Record>::open(&node, &Topic::Record, sizing).unwrap();
     // iceoryx2 0.10 itself allocates once per loan (`ChunkMutSharedState::new` in
     // `Publisher::loan_uninit`; `send_copy` loans too): measured on a bare publisher here.
-    let raw = transport::open_topic::<Measurement>(&node, &Topic::Command("probe".into()), sizing).unwrap();
+    let raw = transport::open_topic::<LeaderState>(&node, &Topic::Command("probe".into()), sizing).unwrap();
     let raw = raw.publisher_builder().create().unwrap();
-    let bare = |p: &iceoryx2::port::publisher::Publisher<transport::Ipc, Measurement, ()>| {
-        p.loan_uninit().unwrap().write_payload(Measurement::ZERO).send().unwrap();
+    let bare = |p: &iceoryx2::port::publisher::Publisher<transport::Ipc, LeaderState, ()>| {
+        p.loan_uninit().unwrap().write_payload(LeaderState::ZERO).send().unwrap();
     };
     bare(&raw);
     let per_loan = allocations(|| (0..100).for_each(|_| bare(&raw))) / 100;
 
     let (mut m, mut l) = (Box::new(Measurement::ZERO), Box::new(LeaderState::ZERO));
+    let (mut sc, mut r, mut r_buf) = (Box::new(Scan::ZERO), Box::new(Record::ZERO), Box::new(Record::ZERO));
+    (m.robots, sc.robots, r.robots) = (3, 3, 3);
     let mut c = CommandWire::zero(1);
     let mut send = |k: u64| {
-        m.tick = k;
-        l.tick = k;
-        c.tick = k;
+        (m.tick, l.tick, c.tick, sc.tick, r.tick) = (k, k, k, k, k);
         m_out.send(&m).unwrap();
         l_out.send(&l).unwrap();
         c_out.send(&c).unwrap();
+        s_out.send(&sc).unwrap();
+        r_out.send(&r).unwrap();
     };
     let mut read = |k: u64| {
-        assert!(m_in.refresh().unwrap() && l_in.refresh().unwrap());
+        assert!(m_in.refresh().unwrap() && l_in.refresh().unwrap() && s_in.refresh().unwrap());
         assert_eq!(m_in.get().map(|m| m.tick), Some(k));
         assert_eq!(l_in.get().map(|l| l.tick), Some(k));
+        assert_eq!(s_in.get().map(|s| s.tick), Some(k));
         while let Some(s) = commands.receive().unwrap() {
             assert_eq!(s.payload().tick, k);
         }
+        r_in.for_each_into(&mut r_buf, |r| assert_eq!(r.tick, k)).unwrap();
     };
     // The first ones connect the ports (that may allocate); the ticks after are the hot path.
     send(0);
@@ -89,10 +97,10 @@ fn sending_and_reading_the_per_tick_payloads_allocates_no_more_than_iceoryx2_its
         reads += allocations(|| read(k));
     }
     assert_eq!(reads, 0, "{reads} allocations in 1000 ticks of reads");
-    // Three samples a tick (measurement, leader state, command), each sent, notified and its
-    // error path left unbuilt: iceoryx2's loans and nothing of ours.
-    assert_eq!(sends, 3 * 1000 * per_loan, "{sends} allocations in 1000 ticks of sends ({per_loan} per bare loan)");
-    drop((m_out, l_out, c_out, m_in, l_in, commands, raw));
+    // Five samples a tick (measurement, leader state, command, scan, record), each sent,
+    // notified and its error path left unbuilt: iceoryx2's loans and nothing of ours.
+    assert_eq!(sends, 5 * 1000 * per_loan, "{sends} allocations in 1000 ticks of sends ({per_loan} per bare loan)");
+    drop((m_out, l_out, c_out, m_in, l_in, commands, raw, s_out, s_in, r_out, r_in));
     drop(node);
     let _ = transport::remove_namespace(&run);
     assert!(transport::namespace_files(&run).is_empty());
