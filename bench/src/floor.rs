@@ -7,7 +7,7 @@ use crate::roles::{RoleKind, robot_names};
 use anyhow::{Context, bail};
 use formation_ipc::messages::{LeaderEvents, Progress, Record};
 use formation_ipc::ports::RecorderPorts;
-use formation_ipc::transport::{self, Role, TransportError, events, ready_id};
+use formation_ipc::transport::{self, Role, Sizing, TransportError, events, ready_id};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use std::path::Path;
@@ -119,7 +119,8 @@ fn record(
     let cpu0 = procs::thread_cpu_s()?;
     let config = transport::config(run_id)?;
     let node = transport::node(&config, "launcher")?;
-    let RecorderPorts { records, leader_events, progress, ready, start, timer } = RecorderPorts::open(&node)?;
+    let RecorderPorts { records, leader_events, progress, ready, start, timer } =
+        RecorderPorts::open(&node, Sizing::followers(followers)?)?;
     let latency_path = std::env::temp_dir().join(format!("formation-bench-{run_id}-latency.json"));
     let _latency_file = TempFile(latency_path.clone());
 
@@ -187,22 +188,18 @@ fn record(
                 records.drain_events()?;
                 let mut last = None;
                 let mut err = None;
-                records.for_each(|r| {
-                    *buf = *r;
-                    if last_tick.is_some_and(|l| buf.tick <= l) {
+                records.for_each_into(&mut buf, |r| {
+                    if last_tick.is_some_and(|l| r.tick <= l) {
                         return;
                     }
-                    if buf.tick != last_tick.map_or(0, |l| l + 1) && err.is_none() {
-                        err = Some(anyhow::anyhow!(
-                            "record of tick {} after {:?}: records were lost",
-                            buf.tick,
-                            last_tick
-                        ));
+                    if r.tick != last_tick.map_or(0, |l| l + 1) && err.is_none() {
+                        err =
+                            Some(anyhow::anyhow!("record of tick {} after {:?}: records were lost", r.tick, last_tick));
                     }
                     got += 1;
-                    last_tick = Some(buf.tick);
-                    done |= buf.flags & Record::LAST != 0;
-                    last = Some(buf.tick);
+                    last_tick = Some(r.tick);
+                    done |= r.flags & Record::LAST != 0;
+                    last = Some(r.tick);
                 })?;
                 if let Some(e) = err {
                     return Err(e);

@@ -99,8 +99,8 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let (server, mut channels) = serve(&opts.scenario, opts.listen)?;
     let config = transport::config(&opts.run_id)?;
     let node = transport::node(&config, &format!("view-{}", std::process::id()))?;
-    let records = Reader::<Record>::open(&node, &Topic::Record).context("attaching to the run's records")?;
-    let events = Reader::<LeaderEvents>::open(&node, &Topic::LeaderEvents).context("attaching to the IOAA events")?;
+    let records = Reader::<Record>::attach(&node, &Topic::Record).context("attaching to the run's records")?;
+    let events = Reader::<LeaderEvents>::attach(&node, &Topic::LeaderEvents).context("attaching to the IOAA events")?;
     let timer = Timer::new()?;
     timer.every(REFRESH)?;
     let ws = transport::waitset()?;
@@ -111,6 +111,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     );
     let scenario = &opts.scenario;
     let mut buf = Box::new(Record::ZERO);
+    let mut scratch = Box::new(Record::ZERO);
     let mut rows: Vec<RowRecord> = Vec::new();
     let mut status: Vec<u8> = Vec::new();
     let mut last_tick: Option<u64> = None;
@@ -126,7 +127,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
         events.for_each(|e| pending.extend(e.events()))?;
         let mut newest = None;
         let mut err = None;
-        records.for_each(|r| {
+        records.for_each_into(&mut scratch, |r| {
             if last_tick.is_some_and(|k| r.tick <= k) || err.is_some() {
                 return;
             }
