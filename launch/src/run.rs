@@ -363,6 +363,9 @@ struct Settings {
 /// restart, the run goes on without it).
 const VIEWER: &str = "view";
 
+/// How long the run waits for its viewer to attach before it starts without it.
+const VIEWER_WAIT: Duration = Duration::from_secs(10);
+
 fn record_run(
     scenario: &Scenario,
     run_id: &str,
@@ -502,7 +505,18 @@ fn record_run(
         let args = ["view", run_id, "--scenario", &scenario_path.display().to_string(), "--listen", &addr.to_string()]
             .map(String::from);
         let exe = std::env::current_exe().context("locating the formation binary")?;
+        let readers = records.subscribers();
         children.spawn(VIEWER, &exe, &args)?;
+        // The viewer shows the run from its first tick: the plant starts once it reads the
+        // records. A lockstep run of a few seconds was over before a viewer on a loaded
+        // machine had attached, and it showed nothing.
+        let since = Instant::now();
+        while records.subscribers() <= readers && children.running(VIEWER) && since.elapsed() < VIEWER_WAIT {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if records.subscribers() <= readers {
+            tracing::warn!("the viewer did not attach within {VIEWER_WAIT:?}; the run starts without it");
+        }
     }
     let log_path = dir.join("flight.log");
     let log = LogWriter::create(&log_path, &header).with_context(|| format!("creating {}", log_path.display()))?;

@@ -726,6 +726,7 @@ impl<T: Payload> Outlet<T> {
 #[derive(Debug)]
 pub struct Reader<T: Payload> {
     subscriber: payload::Sub<T>,
+    factory: payload::Factory<T>,
     name: String,
 }
 
@@ -746,7 +747,13 @@ impl<T: Payload> Reader<T> {
             .subscriber_builder()
             .create()
             .map_err(|error| TransportError::Subscriber { topic: name.clone(), error })?;
-        Ok(Self { subscriber, name })
+        Ok(Self { subscriber, factory, name })
+    }
+
+    /// How many subscribers the topic has now (this one included).
+    pub fn subscribers(&self) -> usize {
+        use iceoryx2::prelude::PortFactory;
+        self.factory.dynamic_config().number_of_subscribers()
     }
 
     /// Calls `f` with every sample waiting, oldest first, each copied into `into` (its rows in
@@ -820,6 +827,11 @@ impl<T: Payload> Inlet<T> {
     /// Copies the newest waiting sample into `into`, if any; returns whether one came.
     pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
         self.reader.latest(into)
+    }
+
+    /// How many subscribers the topic has now (this one included).
+    pub fn subscribers(&self) -> usize {
+        self.reader.subscribers()
     }
 }
 
