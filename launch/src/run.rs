@@ -505,17 +505,27 @@ fn record_run(
         let args = ["view", run_id, "--scenario", &scenario_path.display().to_string(), "--listen", &addr.to_string()]
             .map(String::from);
         let exe = std::env::current_exe().context("locating the formation binary")?;
-        let readers = records.subscribers();
         children.spawn(VIEWER, &exe, &args)?;
-        // The viewer shows the run from its first tick: the plant starts once it reads the
-        // records. A lockstep run of a few seconds was over before a viewer on a loaded
-        // machine had attached, and it showed nothing.
-        let since = Instant::now();
-        while records.subscribers() <= readers && children.running(VIEWER) && since.elapsed() < VIEWER_WAIT {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        if records.subscribers() <= readers {
-            tracing::warn!("the viewer did not attach within {VIEWER_WAIT:?}; the run starts without it");
+        // The viewer shows the run from its first tick: the plant starts once it announces
+        // that it reads the records. A lockstep run of a few seconds was over before a viewer
+        // on a loaded machine had attached, and it showed nothing.
+        let mut viewer = vec![(ready_id(Role::Viewer), VIEWER.to_string())];
+        match wait_until_ready(&ready, &timer, &mut children, &mut viewer, VIEWER_WAIT)? {
+            Ok(()) => {}
+            Err(StartFailure::Exited { name, status }) if name == VIEWER => {
+                tracing::warn!("the viewer ended before the run started ({status}); the run goes on without it");
+            }
+            Err(StartFailure::Missing(_)) => {
+                tracing::warn!("the viewer did not attach within {VIEWER_WAIT:?}; the run starts without it");
+            }
+            Err(StartFailure::Exited { name, status }) => {
+                children.stop_all(Duration::from_secs(2));
+                bail!("run {run_id}: {name} exited during start-up ({status})");
+            }
+            Err(StartFailure::Interrupted) => {
+                children.stop_all(Duration::from_secs(2));
+                bail!("run {run_id}: interrupted during start-up");
+            }
         }
     }
     let log_path = dir.join("flight.log");

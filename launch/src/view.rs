@@ -12,7 +12,7 @@ use anyhow::Context as _;
 use formation_core::ioaa::IoaaEvent;
 use formation_core::scenario::Scenario;
 use formation_ipc::messages::{LeaderEvents, Record};
-use formation_ipc::transport::{self, Reader, Timer, Topic};
+use formation_ipc::transport::{self, Reader, Role, Sizing, Timer, Topic};
 use formation_log::flightlog::RowRecord;
 use foxglove::websocket::Capability;
 use iceoryx2::prelude::*;
@@ -101,6 +101,7 @@ pub fn view(opts: &ViewOptions) -> anyhow::Result<()> {
     let node = transport::node(&config, &format!("view-{}", std::process::id()))?;
     let records = Reader::<Record>::attach(&node, &Topic::Record).context("attaching to the run's records")?;
     let events = Reader::<LeaderEvents>::attach(&node, &Topic::LeaderEvents).context("attaching to the IOAA events")?;
+    transport::announce_ready(&node, Role::Viewer, Sizing::of(&opts.scenario)?)?;
     let timer = Timer::new()?;
     timer.every(REFRESH)?;
     let ws = transport::waitset()?;

@@ -76,6 +76,9 @@ pub const RUN_ROOT: &str = "/tmp/iceoryx2/formation";
 /// Event id the recorder uses on `formation/commands` when it has written a tick.
 pub const RECORDER_EVENT: usize = 200;
 
+/// The viewer's event id on `formation/ready` (beyond every robot's, 2 + r).
+const VIEWER_READY: usize = RECORDER_EVENT + 1;
+
 /// Largest event id in use.
 const EVENT_ID_MAX: usize = 255;
 
@@ -401,6 +404,9 @@ pub enum Role {
     Sensor,
     /// Robot r (0 the leader, i for f_i).
     Robot(usize),
+    /// `formation view`, once it reads the run's records (`formation run --view` starts the
+    /// plant then).
+    Viewer,
 }
 
 /// The event id a process announces itself with on `formation/ready`.
@@ -409,6 +415,7 @@ pub fn ready_id(role: Role) -> EventId {
         Role::Plant => 0,
         Role::Sensor => 1,
         Role::Robot(r) => 2 + r,
+        Role::Viewer => VIEWER_READY,
     })
 }
 
@@ -726,7 +733,6 @@ impl<T: Payload> Outlet<T> {
 #[derive(Debug)]
 pub struct Reader<T: Payload> {
     subscriber: payload::Sub<T>,
-    factory: payload::Factory<T>,
     name: String,
 }
 
@@ -747,13 +753,7 @@ impl<T: Payload> Reader<T> {
             .subscriber_builder()
             .create()
             .map_err(|error| TransportError::Subscriber { topic: name.clone(), error })?;
-        Ok(Self { subscriber, factory, name })
-    }
-
-    /// How many subscribers the topic has now (this one included).
-    pub fn subscribers(&self) -> usize {
-        use iceoryx2::prelude::PortFactory;
-        self.factory.dynamic_config().number_of_subscribers()
+        Ok(Self { subscriber, name })
     }
 
     /// Calls `f` with every sample waiting, oldest first, each copied into `into` (its rows in
@@ -827,11 +827,6 @@ impl<T: Payload> Inlet<T> {
     /// Copies the newest waiting sample into `into`, if any; returns whether one came.
     pub fn latest(&self, into: &mut T) -> Result<bool, TransportError> {
         self.reader.latest(into)
-    }
-
-    /// How many subscribers the topic has now (this one included).
-    pub fn subscribers(&self) -> usize {
-        self.reader.subscribers()
     }
 }
 
