@@ -110,7 +110,9 @@ fn ioaa(c: &mut Criterion) {
         let mut io = fresh();
         let mut k = 0usize;
         b.iter(|| {
-            let n = io.step(k as u64, black_box(&poses[k]), black_box(&scans[k]), &mut || poses[k..].to_vec()).len();
+            let n = io
+                .step(k as u64, k as f64, black_box(&poses[k]), black_box(&scans[k]), &mut || poses[k..].to_vec())
+                .len();
             k += 1;
             if k == poses.len() {
                 k = 0;

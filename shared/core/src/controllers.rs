@@ -306,7 +306,7 @@ impl LeaderController {
         let horizon =
             (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(kappa)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
         // The path ahead (its geometry: at the profile's own speed).
-        let events = self.ioaa.step(k, &est, scan, &mut || {
+        let events = self.ioaa.step(k, kappa, &est, scan, &mut || {
             let mut path = Vec::with_capacity(horizon as usize + 1);
             let mut p = base0;
             path.push(p);
@@ -319,7 +319,7 @@ impl LeaderController {
         self.out.events.clear();
         self.out.events.extend_from_slice(events);
         let inside_turns = self.ioaa.config().clear_all;
-        let raw: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(k + j as u64));
+        let raw: [f64; 4] = std::array::from_fn(|j| self.ioaa.detour_offset(kappa + j as f64 * sigma));
         let offsets = if inside_turns {
             use crate::ioaa::{TURN_APPROACH_SPEED, TURN_LOOKAHEAD, offsets_within_turns};
             // The bound is the inputs' curvature ω/v, the same at any pace σ.
@@ -1133,17 +1133,74 @@ mod tests {
         ticks: u64,
         followers: impl Fn(u64, &Pose, &[SlotState]) -> Vec<Vector2<f64>>,
     ) -> (LeaderController, Vec<Vector2<f64>>) {
+        drive_among(mode, ticks, &[], followers)
+    }
+
+    /// [`drive`] among `obstacles`, which the leader's sensor sees within d_l.
+    fn drive_among(
+        mode: &str,
+        ticks: u64,
+        obstacles: &[Vector2<f64>],
+        followers: impl Fn(u64, &Pose, &[SlotState]) -> Vec<Vector2<f64>>,
+    ) -> (LeaderController, Vec<Vector2<f64>>) {
         let s = Scenario::load("paper-part1", &[format!("safety.mode={mode}")]).unwrap_or_else(|e| panic!("{e}"));
         let mut ctrl = LeaderController::new(&s);
         let mut pose = s.leader_initial();
         let mut refs = Vec::new();
+        let mut scan = Vec::new();
         for k in 0..ticks {
+            crate::sensor::scan(&pose, obstacles, s.ioaa.d_l, &mut scan);
             let others = followers(k, &pose, ctrl.ioaa().slots());
-            let out = ctrl.step(k, &pose, &[], &others);
+            let out = ctrl.step(k, &pose, &scan, &others);
             refs.push(out.reference);
             pose = step(&pose, &out.msg.u, s.period);
         }
         (ctrl, refs)
+    }
+
+    /// The distance from `p` to the polyline `path`.
+    fn to_path(p: &Vector2<f64>, path: &[Vector2<f64>]) -> f64 {
+        path.windows(2)
+            .map(|w| {
+                let (a, b) = (w[0], w[1]);
+                let ab = b - a;
+                let s = ((p - a).dot(&ab) / ab.norm_squared().max(1e-18)).clamp(0.0, 1.0);
+                (p - (a + s * ab)).norm()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn a_detour_keeps_its_path_when_the_reference_waits_for_a_follower() {
+        let on_slots = |leader: &Pose, slots: &[SlotState]| -> Vec<Vector2<f64>> {
+            slots.iter().map(|s| slot_point(leader, &s.slot())).collect()
+        };
+        // An obstacle 0.2 m left of the reference's path 8 s in: part one, the leader detours.
+        let (_, free) = drive("filter", 3000, |_, l, s| on_slots(l, s));
+        let (a, b) = (free[800], free[801]);
+        let left = Vector2::new(a.y - b.y, b.x - a.x).normalize();
+        let obstacle = [a + 0.2 * left];
+        // With the followers on their slots, and with f2 standing still from 2 s on: the
+        // reference slows to σ_min before the obstacle comes into range.
+        let (_, formed) = drive_among("filter", 3000, &obstacle, |_, l, s| on_slots(l, s));
+        let held_at = Vector2::new(1.0, 1.0);
+        let (held, waited) = drive_among("filter", 3000, &obstacle, |k, l, s| {
+            let mut p = on_slots(l, s);
+            if k >= 200 {
+                p[1] = held_at;
+            }
+            p
+        });
+        assert!((held.pace() - PacingParams::default().min_rate).abs() < 1e-12, "{}", held.pace());
+        let wide = formed.iter().map(|p| to_path(p, &free)).fold(0.0, f64::max);
+        assert!(wide > 0.5, "the detour is {wide} m wide");
+        // The slowed reference goes as far as the detour's end and keeps to its path.
+        let len = |r: &[Vector2<f64>]| r.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
+        assert!(len(&waited) > len(&free[..1000]), "{} m", len(&waited));
+        // (1.2 cm: it meets the obstacle a tick of its progress apart; with the detour's ramp
+        // in time, 0.71 m.)
+        let off = waited.iter().map(|p| to_path(p, &formed)).fold(0.0, f64::max);
+        assert!(off < 0.05, "{off} m off the detour's path");
     }
 
     #[test]

@@ -306,7 +306,8 @@ impl SlotState {
 struct Ramp {
     from: f64,
     to: f64,
-    start: u64,
+    /// In ticks of the plan's progress κ, as `len` ([`Ioaa::step`]).
+    start: f64,
     len: u64,
     /// Lateral rate and acceleration at `start` (m per ramp length, and per its square): a
     /// ramp that takes over from one still moving continues it, C², instead of starting from
@@ -316,12 +317,12 @@ struct Ramp {
 }
 
 impl Ramp {
-    fn at_rest(from: f64, to: f64, start: u64, len: u64) -> Self {
+    fn at_rest(from: f64, to: f64, start: f64, len: u64) -> Self {
         Self { from, to, start, len, v0: 0.0, a0: 0.0 }
     }
 
-    /// Position, and the derivatives in m/tick and m/tick², at `tick`.
-    fn state(&self, tick: u64) -> (f64, f64, f64) {
+    /// Position, and the derivatives in m/tick and m/tick², at progress `tick`.
+    fn state(&self, tick: f64) -> (f64, f64, f64) {
         if tick <= self.start || self.len == 0 {
             return if tick <= self.start {
                 let l = self.len.max(1) as f64;
@@ -331,7 +332,7 @@ impl Ramp {
             };
         }
         let l = self.len as f64;
-        let x = (tick - self.start) as f64 / l;
+        let x = (tick - self.start) / l;
         if x >= 1.0 {
             return (self.to, 0.0, 0.0);
         }
@@ -345,14 +346,14 @@ impl Ramp {
         (p, dp / l, ddp / (l * l))
     }
 
-    fn offset(&self, tick: u64) -> f64 {
+    fn offset(&self, tick: f64) -> f64 {
         if self.v0 != 0.0 || self.a0 != 0.0 {
             return self.state(tick).0;
         }
         if tick <= self.start || self.len == 0 {
             return if tick <= self.start { self.from } else { self.to };
         }
-        let x = (tick - self.start) as f64 / self.len as f64;
+        let x = (tick - self.start) / self.len as f64;
         if x >= 1.0 {
             return self.to;
         }
@@ -367,7 +368,7 @@ impl Ramp {
     /// undo a move the other way goes back faster than `speed` (at most about as fast as the
     /// move it undoes): a minimum-jerk ramp carrying its initial rate overshoots further the
     /// longer it is made, so no length bounds that.
-    fn retarget(&self, tick: u64, to: f64, min_len: u64, speed: f64, period: f64) -> Self {
+    fn retarget(&self, tick: f64, to: f64, min_len: u64, speed: f64, period: f64) -> Self {
         let (_, dv, da) = self.state(tick);
         let from = self.offset(tick);
         let need =
@@ -381,13 +382,13 @@ impl Ramp {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Track {
     Unseen,
-    /// `leave`: the tick at which the leader's planned path, past its closest approach, is
-    /// the clearance (d_r + d_s + margin) beyond the obstacle along the path.
+    /// `leave`: the progress κ at which the leader's planned path, past its closest approach,
+    /// is the clearance (d_r + d_s + margin) beyond the obstacle along the path.
     Active {
         y: f64,
         part: Part,
         world: Vector2<f64>,
-        leave: u64,
+        leave: f64,
     },
     Passed,
 }
@@ -427,7 +428,7 @@ impl Ioaa {
             slots,
             tracks: Vec::new(),
             mode: IoaaMode::default(),
-            detour: Ramp::at_rest(0.0, 0.0, 0, 0),
+            detour: Ramp::at_rest(0.0, 0.0, 0.0, 0),
             detour_cause: None,
             events: Vec::new(),
             scratch: Scratch::default(),
@@ -449,9 +450,10 @@ impl Ioaa {
         self.mode
     }
 
-    /// The leader's sideways detour offset (m, left positive) at `tick`, as planned now.
-    pub fn detour_offset(&self, tick: u64) -> f64 {
-        self.detour.offset(tick)
+    /// The leader's sideways detour offset (m, left positive) at progress κ = `progress` (in
+    /// ticks of the plan; see [`Ioaa::step`]), as planned now.
+    pub fn detour_offset(&self, progress: f64) -> f64 {
+        self.detour.offset(progress)
     }
 
     /// Table 1: the part of a lateral offset y for the nominal shape.
@@ -470,11 +472,21 @@ impl Ioaa {
     }
 
     /// One tick of IOAA. `leader` is the leader's pose estimate, `scan` the sensor's readings
-    /// from the leader, `plan` yields the leader's planned (undetoured) path from this tick on,
-    /// called only when a new obstacle must be latched. Returns this tick's events.
+    /// from the leader, `plan` yields the leader's planned (undetoured) path from this
+    /// progress on (a pose a tick of κ), called only when a new obstacle must be latched.
+    /// Returns this tick's events (at `tick`).
+    ///
+    /// `progress` is how far (in ticks of the plan, κ) the leader's reference has come: the
+    /// tick itself while it keeps the plan's pace, as in `paper` mode. The Step 3 detour is
+    /// laid out along it, so it is the same shift along the path whatever the pace: `filter`
+    /// mode slows the reference for followers left behind ([`crate::pacing`]), and with the
+    /// detour's sideways ramp in time a reference slowed to 0.3 of its pace turned 1.4 rad off
+    /// its path within a second (ω_r 2.7 rad/s); the leader, 2 m off it, chased it at 4 m/s and
+    /// the eight-follower wedge's rear slots swung 5-7 m with it (sweep seed 8642 field 104).
     pub fn step(
         &mut self,
         tick: u64,
+        progress: f64,
         leader: &Pose,
         scan: &[ObstacleReading],
         plan: &mut dyn FnMut() -> Vec<Pose>,
@@ -501,8 +513,8 @@ impl Ioaa {
                     let world = world_position(leader, &r.rel);
                     let p = path.get_or_insert_with(&mut *plan);
                     let (y, leave) = match closest_approach(p, &world, clearance) {
-                        Some((y, at, half)) => (y, tick + at + half),
-                        None => (r.rel.y, tick),
+                        Some((y, at, half)) => (y, progress + (at + half) as f64),
+                        None => (r.rel.y, progress),
                     };
                     let part = self.classify(y);
                     self.tracks[id] = Track::Active { y, part, world, leave };
@@ -534,7 +546,7 @@ impl Ioaa {
                 }
             }
         }
-        self.update_detour(tick, &mut sc.ys);
+        self.update_detour(progress, &mut sc.ys);
         let (mode, l_d) = self.decide(&mut sc);
         self.mode = mode;
         for (s, t) in self.slots.iter_mut().zip(&sc.targets) {
@@ -552,7 +564,7 @@ impl Ioaa {
         &self.events
     }
 
-    fn update_detour(&mut self, tick: u64, ys: &mut Vec<f64>) {
+    fn update_detour(&mut self, tick: f64, ys: &mut Vec<f64>) {
         let len = (self.cfg.detour_time / self.cfg.period).round().max(1.0) as u64;
         if self.cfg.clear_all {
             // Only the obstacles the leader has still to pass bound its detour (the followers'
@@ -881,7 +893,7 @@ mod tests {
         for k in 0..3000u64 {
             crate::sensor::scan(&leader, obstacles, 4.0, &mut scan);
             let l = leader;
-            events.extend_from_slice(ioaa.step(k, &l, &scan, &mut || straight_plan(l)));
+            events.extend_from_slice(ioaa.step(k, k as f64, &l, &scan, &mut || straight_plan(l)));
             modes.push(ioaa.mode());
             leader = step(&leader, &Command::new(0.98, 0.0), 0.01);
         }
@@ -919,7 +931,7 @@ mod tests {
         let leader = Pose::new(2.0, 10.5, FRAC_PI_2);
         let mut scan = Vec::new();
         crate::sensor::scan(&leader, &[Vector2::new(0.6, 14.0), Vector2::new(3.4, 14.0)], 4.0, &mut scan);
-        ioaa.step(0, &leader, &scan, &mut || straight_plan(leader));
+        ioaa.step(0, 0.0, &leader, &scan, &mut || straight_plan(leader));
         let t = [ioaa.slots()[0].target, ioaa.slots()[1].target];
         // B3: y1 = 1.4, y2 = −1.4; l_d = 2.8 − 2.6 ≥ 0: Step 6 and Step 7.
         assert!((t[0].phi - (PI - ((1.4 - 0.9) / 1.5f64).asin())).abs() < 1e-9);
@@ -954,7 +966,7 @@ mod tests {
         let leader = Pose::new(2.0, 11.0, FRAC_PI_2);
         let mut scan = Vec::new();
         crate::sensor::scan(&leader, &[Vector2::new(1.0, 14.0), Vector2::new(3.1, 14.0)], 4.0, &mut scan);
-        ioaa.step(0, &leader, &scan, &mut || straight_plan(leader));
+        ioaa.step(0, 0.0, &leader, &scan, &mut || straight_plan(leader));
         assert!(ioaa.mode().has(IoaaMode::SINGLE_COLUMN), "{:?}", ioaa.mode());
         let l: Vec<f64> = ioaa.slots().iter().map(|s| s.target.l).collect();
         assert_eq!(l, [1.5, 3.0, 6.0, 7.5]);
@@ -987,27 +999,29 @@ mod tests {
     #[test]
     fn a_retargeted_detour_continues_smoothly_and_keeps_its_sideways_speed() {
         let (t, speed) = (0.01, 0.4);
-        let first = Ramp::at_rest(0.0, 0.9, 0, 200);
+        let first = Ramp::at_rest(0.0, 0.9, 0.0, 200);
         // Half way, the detour is sent to the other side.
-        let second = first.retarget(100, -1.0, 200, speed, t);
-        let (p0, v0, a0) = first.state(100);
-        let (p1, v1, a1) = second.state(100);
+        let second = first.retarget(100.0, -1.0, 200, speed, t);
+        let (p0, v0, a0) = first.state(100.0);
+        let (p1, v1, a1) = second.state(100.0);
         assert!((p0 - p1).abs() < 1e-12 && (v0 - v1).abs() < 1e-12 && (a0 - a1).abs() < 1e-12);
-        assert_eq!(first.offset(100).to_bits(), second.offset(100).to_bits());
-        let rates: Vec<f64> = (100..100 + second.len).map(|k| (second.offset(k + 1) - second.offset(k)) / t).collect();
+        assert_eq!(first.offset(100.0).to_bits(), second.offset(100.0).to_bits());
+        let rates: Vec<f64> =
+            (100..100 + second.len).map(|k| (second.offset((k + 1) as f64) - second.offset(k as f64)) / t).collect();
         let fastest = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
         // It starts at the first ramp's 0.84 m/s to the left, stops, and goes right no faster
         // than that; a ramp from rest keeps to `speed`.
         assert!((rates[0] - v0 / t).abs() < 0.01, "{} {}", rates[0], v0 / t);
         assert!(fastest <= v0 / t * 1.01, "{fastest}");
-        let calm = Ramp::at_rest(0.0, 0.0, 0, 0).retarget(0, 1.9, 200, speed, t);
-        let calm_peak = (0..calm.len).map(|k| (calm.offset(k + 1) - calm.offset(k)).abs() / t).fold(0.0, f64::max);
+        let calm = Ramp::at_rest(0.0, 0.0, 0.0, 0).retarget(0.0, 1.9, 200, speed, t);
+        let calm_peak =
+            (0..calm.len).map(|k| (calm.offset((k + 1) as f64) - calm.offset(k as f64)).abs() / t).fold(0.0, f64::max);
         assert!(calm_peak <= speed * 1.001 && calm_peak > 0.99 * speed, "{calm_peak}");
         // From 0.45 m (half way to 0.9) to −1.0: 1.45 m.
         assert!((second.len as f64 * t - 1.875 * 1.45 / speed).abs() < 0.02, "{} ticks", second.len);
-        assert_eq!(second.offset(100 + second.len), -1.0);
+        assert_eq!(second.offset((100 + second.len) as f64), -1.0);
         // Without a speed, the minimum length is kept.
-        assert_eq!(first.retarget(100, -1.0, 200, f64::INFINITY, t).len, 200);
+        assert_eq!(first.retarget(100.0, -1.0, 200, f64::INFINITY, t).len, 200);
     }
 
     #[test]
@@ -1055,8 +1069,8 @@ mod tests {
         for k in 0..1500u64 {
             crate::sensor::scan(&leader, &obstacles, 4.0, &mut scan);
             let l = leader;
-            ioaa.step(k, &l, &scan, &mut || straight_plan(l));
-            let shift = ioaa.detour_offset(k);
+            ioaa.step(k, k as f64, &l, &scan, &mut || straight_plan(l));
+            let shift = ioaa.detour_offset(k as f64);
             widest = widest.max(shift.abs());
             if (leader.y - 11.0).abs() < 0.005 {
                 at_second = shift;
