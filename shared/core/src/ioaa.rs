@@ -575,10 +575,11 @@ impl Ioaa {
             // and 555 from 0.081, 0.091, 0.075 m to 0.062, 0.071, 0.066 m. (Also making the
             // ramp end before the leader reaches the first obstacle ahead, however short
             // that made it, raised them to 0.10-0.13 m: a faster detour swings the slots more.)
-            // Past is the plan's timing, so a leader slower than its plan (waiting for its
-            // followers) drops an obstacle early; reading it from the scan instead (the obstacle
-            // the clearance behind the leader) was no better: 24 fields beyond 3 m on seven
-            // 200-field sweeps against 21.
+            // Past is read from the plan's progress κ (`leave`), so a leader slower than its
+            // plan (waiting for its followers) keeps an obstacle until its reference is past
+            // it. (When `leave` was in time and dropped obstacles early, reading it from the
+            // scan instead, the obstacle the clearance behind the leader, was no better: 24
+            // fields beyond 3 m on seven 200-field sweeps against 21.)
             let r = self.cfg.d_r + self.cfg.d_s + self.cfg.margin;
             ys.clear();
             ys.extend(self.tracks.iter().filter_map(|t| match t {
