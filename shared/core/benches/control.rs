@@ -111,7 +111,7 @@ fn ioaa(c: &mut Criterion) {
         let mut k = 0usize;
         b.iter(|| {
             let n = io
-                .step(k as u64, k as f64, black_box(&poses[k]), black_box(&scans[k]), &mut || poses[k..].to_vec())
+                .step(k as u64, k as f64, 1.0, black_box(&poses[k]), black_box(&scans[k]), &mut || poses[k..].to_vec())
                 .len();
             k += 1;
             if k == poses.len() {

@@ -32,6 +32,9 @@ pub struct LeaderMsg {
     pub slots: Vec<SlotState>,
     /// The IOAA decision in force.
     pub mode: IoaaMode,
+    /// σ, the pace of the reference along its path this tick ([`crate::pacing`]; 1 in `paper`
+    /// mode): the slots' shape filters advance by σ·T a tick ([`Ioaa::step`]).
+    pub pace: f64,
 }
 
 /// What one follower needs of the leader's message.
@@ -45,12 +48,14 @@ pub struct LeaderView {
     pub u_next: Command,
     /// This follower's slot.
     pub slot: SlotState,
+    /// σ ([`LeaderMsg::pace`]).
+    pub pace: f64,
 }
 
 impl LeaderMsg {
     /// The view of follower `index` (0-based).
     pub fn view(&self, index: usize) -> LeaderView {
-        LeaderView { z: self.z, u: self.u, u_next: self.u_next, slot: self.slots[index] }
+        LeaderView { z: self.z, u: self.u, u_next: self.u_next, slot: self.slots[index], pace: self.pace }
     }
 }
 
@@ -193,6 +198,7 @@ impl LeaderController {
                     u_next: Command::zeros(),
                     slots: Vec::with_capacity(scenario.followers.len()),
                     mode: IoaaMode::default(),
+                    pace: 1.0,
                 },
                 reference: Vector2::zeros(),
                 events: Vec::new(),
@@ -306,7 +312,7 @@ impl LeaderController {
         let horizon =
             (2.0 * self.ioaa.config().d_l / plan.v.at(times.at(kappa)).abs().max(0.1) / t).ceil().min(6000.0) as u64;
         // The path ahead (its geometry: at the profile's own speed).
-        let events = self.ioaa.step(k, kappa, &est, scan, &mut || {
+        let events = self.ioaa.step(k, kappa, sigma, &est, scan, &mut || {
             let mut path = Vec::with_capacity(horizon as usize + 1);
             let mut p = base0;
             path.push(p);
@@ -388,6 +394,7 @@ impl LeaderController {
         o.msg.slots.clear();
         o.msg.slots.extend_from_slice(self.ioaa.slots());
         o.msg.mode = self.ioaa.mode();
+        o.msg.pace = sigma;
         o.reference = reference.pose.xy();
         o.correction = correction;
         o.gain_fallback = gain_fallback;
@@ -1042,9 +1049,10 @@ impl FollowerController {
             self.leader.predict(&u, t);
             self.leader.update(&leader.z);
         }
+        // The slot as the leader's shape filters will move it, at its pace.
         let s0 = leader.slot;
-        let s1 = s0.advanced(self.filter_omega, self.shape_speed, t);
-        let s2 = s1.advanced(self.filter_omega, self.shape_speed, t);
+        let s1 = s0.advanced(self.filter_omega, self.shape_speed, t * leader.pace);
+        let s2 = s1.advanced(self.filter_omega, self.shape_speed, t * leader.pace);
         let l0 = self.leader.s;
         let own = self.own.s;
         // The slot points at k, k+1, k+2 (with a constant shape these are SPEC §1's
@@ -1369,7 +1377,8 @@ mod tests {
         f.set_applied(Command::zeros(), Command::new(0.98, 0.0));
         let mut prev = Command::zeros();
         for _ in 0..100 {
-            let view = LeaderView { z: leader, u: Command::new(0.98, 0.0), u_next: Command::new(0.98, 0.0), slot };
+            let view =
+                LeaderView { z: leader, u: Command::new(0.98, 0.0), u_next: Command::new(0.98, 0.0), slot, pace: 1.0 };
             let u = f.step(&z, &view, &[], &[]).u;
             assert!((u.x - prev.x).abs() <= s.limits.a_max * s.period + 1e-9, "{prev} -> {u}");
             assert!((u.y - prev.y).abs() <= s.limits.alpha_max * s.period + 1e-9, "{prev} -> {u}");

@@ -476,6 +476,14 @@ impl Ioaa {
     /// progress on (a pose a tick of κ), called only when a new obstacle must be latched.
     /// Returns this tick's events (at `tick`).
     ///
+    /// `pace` is σ, the rate at which the reference moves along its path this tick (1 in
+    /// `paper` mode): the shape's set-point filters advance by σ·T, so a shape change, like the
+    /// detour, is laid out along the path and the slots move no faster relative to the leader
+    /// than the path brings the obstacle nearer. With the filters on time, a follower the
+    /// formation waited for (σ = 0.3, the leader at 0.3 m/s) had its slot move away at 1.3-2 m/s
+    /// while IOAA changed the shape; fields of 200 with a follower beyond 3 m went from 50 to 23
+    /// on thirteen seeds of four cases (see the README).
+    ///
     /// `progress` is how far (in ticks of the plan, κ) the leader's reference has come: the
     /// tick itself while it keeps the plan's pace, as in `paper` mode. The Step 3 detour is
     /// laid out along it, so it is the same shift along the path whatever the pace: `filter`
@@ -487,6 +495,7 @@ impl Ioaa {
         &mut self,
         tick: u64,
         progress: f64,
+        pace: f64,
         leader: &Pose,
         scan: &[ObstacleReading],
         plan: &mut dyn FnMut() -> Vec<Pose>,
@@ -553,7 +562,7 @@ impl Ioaa {
             s.target = *t;
         }
         self.scratch = sc;
-        let (w, c, t) = (self.cfg.filter_omega, self.cfg.shape_speed, self.cfg.period);
+        let (w, c, t) = (self.cfg.filter_omega, self.cfg.shape_speed, self.cfg.period * pace);
         for s in &mut self.slots {
             *s = s.advanced(w, c, t);
         }
@@ -894,7 +903,7 @@ mod tests {
         for k in 0..3000u64 {
             crate::sensor::scan(&leader, obstacles, 4.0, &mut scan);
             let l = leader;
-            events.extend_from_slice(ioaa.step(k, k as f64, &l, &scan, &mut || straight_plan(l)));
+            events.extend_from_slice(ioaa.step(k, k as f64, 1.0, &l, &scan, &mut || straight_plan(l)));
             modes.push(ioaa.mode());
             leader = step(&leader, &Command::new(0.98, 0.0), 0.01);
         }
@@ -932,7 +941,7 @@ mod tests {
         let leader = Pose::new(2.0, 10.5, FRAC_PI_2);
         let mut scan = Vec::new();
         crate::sensor::scan(&leader, &[Vector2::new(0.6, 14.0), Vector2::new(3.4, 14.0)], 4.0, &mut scan);
-        ioaa.step(0, 0.0, &leader, &scan, &mut || straight_plan(leader));
+        ioaa.step(0, 0.0, 1.0, &leader, &scan, &mut || straight_plan(leader));
         let t = [ioaa.slots()[0].target, ioaa.slots()[1].target];
         // B3: y1 = 1.4, y2 = −1.4; l_d = 2.8 − 2.6 ≥ 0: Step 6 and Step 7.
         assert!((t[0].phi - (PI - ((1.4 - 0.9) / 1.5f64).asin())).abs() < 1e-9);
@@ -956,6 +965,39 @@ mod tests {
     }
 
     #[test]
+    fn a_shape_change_is_laid_out_along_the_path_at_any_pace() {
+        // Step 5's column (B4) with the leader at its plan's pace, and at a third of it: σ = 1/3,
+        // its reference three times slower along the same path.
+        let obstacles = [Vector2::new(1.0, 14.0), Vector2::new(3.1, 14.0)];
+        let drive = |pace: f64, ticks: u64| {
+            let mut ioaa = Ioaa::new(cfg(), nominal());
+            let mut leader = Pose::new(2.0, 2.0, FRAC_PI_2);
+            let mut scan = Vec::new();
+            let mut out = Vec::new();
+            for k in 0..ticks {
+                crate::sensor::scan(&leader, &obstacles, 4.0, &mut scan);
+                let l = leader;
+                ioaa.step(k, k as f64 * pace, pace, &l, &scan, &mut || straight_plan(l));
+                let s = ioaa.slots()[1].slot();
+                out.push(Vector2::new(s.l * s.phi.cos(), s.l * s.phi.sin()));
+                leader = step(&leader, &Command::new(0.98 * pace, 0.0), 0.01);
+            }
+            out
+        };
+        let full = drive(1.0, 1500);
+        let slow = drive(1.0 / 3.0, 4500);
+        // The column forms: f2's slot moves back by metres relative to the leader.
+        let moved = full.iter().map(|p| (p - full[0]).norm()).fold(0.0, f64::max);
+        assert!(moved > 1.0, "{moved}");
+        // At the same point of the path the slot is where it is at the full pace (to the shape
+        // filter's discretisation), and it moves a third as fast relative to the leader.
+        let apart = (0..1500).map(|k| (slow[3 * k] - full[k]).norm()).fold(0.0, f64::max);
+        assert!(apart < 0.02, "{apart} m");
+        let speed = |p: &[Vector2<f64>]| p.windows(2).map(|w| (w[1] - w[0]).norm()).fold(0.0, f64::max);
+        assert!(speed(&slow) < 0.34 * speed(&full), "{} against {}", speed(&slow), speed(&full));
+    }
+
+    #[test]
     fn single_column_of_more_than_two_spaces_by_the_nearest_follower() {
         let shape = [
             Slot { l: 1.5, phi: 2.4 },
@@ -967,7 +1009,7 @@ mod tests {
         let leader = Pose::new(2.0, 11.0, FRAC_PI_2);
         let mut scan = Vec::new();
         crate::sensor::scan(&leader, &[Vector2::new(1.0, 14.0), Vector2::new(3.1, 14.0)], 4.0, &mut scan);
-        ioaa.step(0, 0.0, &leader, &scan, &mut || straight_plan(leader));
+        ioaa.step(0, 0.0, 1.0, &leader, &scan, &mut || straight_plan(leader));
         assert!(ioaa.mode().has(IoaaMode::SINGLE_COLUMN), "{:?}", ioaa.mode());
         let l: Vec<f64> = ioaa.slots().iter().map(|s| s.target.l).collect();
         assert_eq!(l, [1.5, 3.0, 6.0, 7.5]);
@@ -1070,7 +1112,7 @@ mod tests {
         for k in 0..1500u64 {
             crate::sensor::scan(&leader, &obstacles, 4.0, &mut scan);
             let l = leader;
-            ioaa.step(k, k as f64, &l, &scan, &mut || straight_plan(l));
+            ioaa.step(k, k as f64, 1.0, &l, &scan, &mut || straight_plan(l));
             let shift = ioaa.detour_offset(k as f64);
             widest = widest.max(shift.abs());
             if (leader.y - 11.0).abs() < 0.005 {

@@ -45,12 +45,25 @@ impl CopyUsed for Truth {
 
 impl CopyUsed for LeaderState {
     fn copy_used(&self, into: &mut Self) {
-        let LeaderState { tick, followers, mode, gain_fallback, reserved, z, estimate, u, u_next, reference, slots } =
-            self;
+        let LeaderState {
+            tick,
+            followers,
+            mode,
+            gain_fallback,
+            reserved,
+            z,
+            estimate,
+            u,
+            u_next,
+            reference,
+            pace,
+            slots,
+        } = self;
         let n = (*followers as usize).min(MAX_FOLLOWERS);
         (into.tick, into.followers, into.mode, into.gain_fallback, into.reserved) =
             (*tick, *followers, *mode, *gain_fallback, *reserved);
-        (into.z, into.estimate, into.u, into.u_next, into.reference) = (*z, *estimate, *u, *u_next, *reference);
+        (into.z, into.estimate, into.u, into.u_next, into.reference, into.pace) =
+            (*z, *estimate, *u, *u_next, *reference, *pace);
         into.slots[..n].copy_from_slice(&slots[..n]);
     }
 }
@@ -162,6 +175,8 @@ pub struct LeaderState {
     pub u_next: [f64; 2],
     /// The leader's reference point.
     pub reference: [f64; 2],
+    /// σ, the pace of the leader's reference ([`LeaderMsg::pace`]).
+    pub pace: f64,
     /// Each follower's slot.
     pub slots: [SlotWire; MAX_FOLLOWERS],
 }
@@ -414,6 +429,7 @@ impl LeaderState {
         u: [0.0; 2],
         u_next: [0.0; 2],
         reference: [0.0; 2],
+        pace: 1.0,
         slots: [ZERO_SLOT; MAX_FOLLOWERS],
     };
 
@@ -428,6 +444,7 @@ impl LeaderState {
         self.u = [m.u.x, m.u.y];
         self.u_next = [m.u_next.x, m.u_next.y];
         self.reference = reference;
+        self.pace = m.pace;
         for (w, s) in self.slots.iter_mut().zip(&m.slots) {
             *w = s.into();
         }
@@ -440,6 +457,7 @@ impl LeaderState {
             u: Command::new(self.u[0], self.u[1]),
             u_next: Command::new(self.u_next[0], self.u_next[1]),
             slot: (&self.slots[follower.min(MAX_FOLLOWERS - 1)]).into(),
+            pace: self.pace,
         }
     }
 }

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 /// "FMZ1".
 pub const MAGIC: u32 = 0x464d_5a31;
 /// Bumped whenever a [`Body`] changes.
-pub const WIRE_VERSION: u16 = 1;
+pub const WIRE_VERSION: u16 = 2;
 /// Largest sample accepted (a full 129-robot scan with 32 readings each is ~130 kB).
 pub const MAX_WIRE_BYTES: usize = 256 * 1024;
 
@@ -74,6 +74,8 @@ pub enum Body {
         u_next: [f64; 2],
         /// Reference point.
         reference: [f64; 2],
+        /// σ, the pace of the reference.
+        pace: f64,
         /// Slots in use: l, l_rate, phi, phi_rate, target_l, target_phi.
         slots: Vec<[f64; 6]>,
     },
@@ -264,6 +266,7 @@ impl Remote for LeaderState {
             u: self.u,
             u_next: self.u_next,
             reference: self.reference,
+            pace: self.pace,
             slots: self.slots[..n]
                 .iter()
                 .map(|s| [s.l, s.l_rate, s.phi, s.phi_rate, s.target_l, s.target_phi])
@@ -271,7 +274,7 @@ impl Remote for LeaderState {
         }
     }
     fn from_body(body: &Body, l: &mut Self) -> bool {
-        let Body::Leader { tick, mode, gain_fallback, z, estimate, u, u_next, reference, slots } = body else {
+        let Body::Leader { tick, mode, gain_fallback, z, estimate, u, u_next, reference, pace, slots } = body else {
             return false;
         };
         if !fits(slots, MAX_FOLLOWERS) {
@@ -287,6 +290,7 @@ impl Remote for LeaderState {
         l.u = *u;
         l.u_next = *u_next;
         l.reference = *reference;
+        l.pace = *pace;
         for (i, s) in slots.iter().enumerate() {
             l.slots[i] =
                 SlotWire { l: s[0], l_rate: s[1], phi: s[2], phi_rate: s[3], target_l: s[4], target_phi: s[5] };
