@@ -541,14 +541,17 @@ mod tests {
         let mut l = LeaderState::ZERO;
         (l.tick, l.followers, l.mode) = (4, 1, 3);
         l.u_next = [1.0, 0.2];
+        l.pace = 0.3;
         l.slots[0].l = 1.5;
         l.slots[1].l = 9.0;
         let mut into = LeaderState::ZERO;
         l.copy_used(&mut into);
         assert_eq!(
-            (into.tick, into.followers, into.mode, into.u_next, into.slots[0]),
-            (4, 1, 3, [1.0, 0.2], l.slots[0])
+            (into.tick, into.followers, into.mode, into.u_next, into.pace, into.slots[0]),
+            (4, 1, 3, [1.0, 0.2], 0.3, l.slots[0])
         );
+        // The followers read the pace their slots move at.
+        assert_eq!(into.view(0).pace, 0.3);
         assert_eq!(into.slots[1].l, 0.0);
     }
 }

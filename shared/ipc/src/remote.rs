@@ -443,10 +443,11 @@ mod tests {
         l.followers = 2;
         l.slots[1].target_phi = 4.0;
         l.u_next = [1.0, -0.5];
+        l.pace = 0.3;
         encode("r1", &l, &mut buf).unwrap();
         let mut lb = LeaderState::ZERO;
         decode("r1", &Topic::Leader, &buf, &mut lb).unwrap();
-        assert_eq!((lb.tick, lb.followers, lb.slots[1], lb.u_next), (9, 2, l.slots[1], l.u_next));
+        assert_eq!((lb.tick, lb.followers, lb.slots[1], lb.u_next, lb.pace), (9, 2, l.slots[1], l.u_next, 0.3));
 
         let c = CommandWire {
             tick: 5,
