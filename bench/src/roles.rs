@@ -10,8 +10,8 @@
 
 use anyhow::Context;
 use formation_ipc::harness::{self, Latest, Step};
-use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Record, RecordRow, Scan, Truth};
-use formation_ipc::ports::PlantPorts;
+use formation_ipc::messages::{CommandWire, LeaderState, Measurement, Record, RecordRow, Scan, Truth};
+use formation_ipc::ports::{FollowerPorts, LeaderPorts, PlantPorts};
 use formation_ipc::transport::{
     self, CommandOutlet, Outlet, RECORD_WINDOW, Role, Sizing, Topic, TransportError, announce_ready, events,
 };
@@ -325,12 +325,10 @@ fn leader(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, "leader")?;
     let sizing = Sizing::followers(a.followers)?;
-    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
-    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, sizing, Scan::ZERO)?;
-    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader, sizing)?;
-    // Opened like the real leader's; it sends only on IOAA/corrective ticks, the floor never.
-    let _events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents, sizing)?;
-    let command = CommandOutlet::open(&node, 0, "leader", sizing)?;
+    // The real leader's ports; the events outlet sends only on IOAA/corrective ticks, the floor
+    // never.
+    let (LeaderPorts { measurement, scan, state_out, events_out: _events_out, command }, wakes) =
+        LeaderPorts::open(&node, sizing)?;
     announce_ready(&node, Role::Robot(0), sizing)?;
     let mut role = LeaderRole {
         measurement,
@@ -380,9 +378,9 @@ fn follower(a: &RoleArgs) -> anyhow::Result<()> {
     let config = transport::config(&a.run_id)?;
     let node = transport::node(&config, &name)?;
     let sizing = Sizing::followers(a.followers)?;
-    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
-    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, sizing, LeaderState::ZERO)?;
-    let command = CommandOutlet::open(&node, a.index, &name, sizing)?;
+    // The real follower's ports, as in paper mode (no scan).
+    let (FollowerPorts { measurement, leader, scan: _, command }, wakes) =
+        FollowerPorts::open(&node, a.index, &name, sizing, false)?;
     announce_ready(&node, Role::Robot(a.index), sizing)?;
     let mut role = FollowerRole { measurement, leader, command, robot: a.index as u32, last: None };
     let r = harness::run("follower loop", &wakes, transport::now_ns() + FOLLOWER_POLL_NS, &mut role);

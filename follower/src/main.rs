@@ -5,13 +5,13 @@ mod step;
 
 use clap::Parser;
 use formation_core::scenario::{SafetyMode, ScenarioError};
-use formation_ipc::harness::{self, Latest};
-use formation_ipc::messages::{LeaderState, Measurement, Scan};
+use formation_ipc::harness;
+use formation_ipc::ports::FollowerPorts;
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, CommandOutlet, Role, Sizing, Topic, announce_ready};
+use formation_ipc::transport::{self, Role, Sizing, announce_ready};
 use std::process::ExitCode;
 use std::time::Duration;
-use step::{Faults, Follower, Ports};
+use step::{Faults, Follower};
 
 /// One follower of a formation run.
 ///
@@ -62,19 +62,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, &name)?;
     let sizing = Sizing::of(&scenario)?;
-    // One wake-up a tick, on the leader's state: the leader's state of tick k is published after
-    // the leader read the measurement and the scan of tick k, so both are in this process's
-    // queues when it comes (on one host; from a bridge they may come after it: see `step::RETRY`).
-    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
-    let (leader, wakes) = harness::trigger(&node, &Topic::Leader, sizing, LeaderState::ZERO)?;
-    let scan = match scenario.safety.mode {
-        SafetyMode::Filter => Some(Latest::open(&node, &Topic::Scan, sizing, Scan::ZERO)?),
-        SafetyMode::Paper => None,
-    };
-    let command = CommandOutlet::open(&node, args.slot, &name, sizing)?;
+    // One wake-up a tick, on the leader's state (from a bridge it may come before this tick's
+    // measurement or scan: see `step::RETRY`). The safety layer reads the scans.
+    let with_scan = scenario.safety.mode == SafetyMode::Filter;
+    let (ports, wakes) = FollowerPorts::open(&node, args.slot, &name, sizing, with_scan)?;
     announce_ready(&node, Role::Robot(args.slot), sizing)?;
 
-    let ports = Ports { measurement, leader, scan, command };
     let faults = Faults { delay: Duration::from_secs_f64(args.delay_ms.max(0.0) / 1e3), lie_at: args.lie_at };
     let mut follower = Follower::new(args.slot, name, ports, scenario, args.resume, faults);
     let first = transport::now_ns() + follower.silence().as_nanos() as i64;

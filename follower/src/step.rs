@@ -6,9 +6,9 @@ use formation_core::model::{Command, Pose};
 use formation_core::scenario::{Limits, Scenario, TimingMode};
 use formation_core::sensor::{HeldScan, ObstacleReading, SCAN_HOLD_TICKS, SCAN_LATE_WARN};
 use formation_core::watch::{FollowerTick, LeaderLoss, Restart};
-use formation_ipc::harness::{Latest, Step};
-use formation_ipc::messages::{CommandWire, LeaderState, Measurement, Scan};
-use formation_ipc::transport::CommandOutlet;
+use formation_ipc::harness::Step;
+use formation_ipc::messages::{CommandWire, Measurement};
+use formation_ipc::ports::FollowerPorts;
 use nalgebra::Vector2;
 use std::time::Duration;
 
@@ -17,18 +17,6 @@ const LOCKSTEP_POLL: Duration = Duration::from_millis(20);
 /// How soon to look again when the leader's state came before this tick's measurement (or
 /// scan): a bridge forwards the topics in the order they arrive.
 const RETRY: Duration = Duration::from_millis(1);
-
-/// The follower's inputs and its command outlet.
-pub struct Ports {
-    /// The plant's measurements (read only).
-    pub measurement: Latest<Measurement>,
-    /// The leader's state (the trigger).
-    pub leader: Latest<LeaderState>,
-    /// The safety layer needs this robot's obstacle scan; in paper mode it is not read.
-    pub scan: Option<Latest<Scan>>,
-    /// This robot's command.
-    pub command: CommandOutlet,
-}
 
 /// Fault injection: a slow controller, a lying one.
 pub struct Faults {
@@ -43,7 +31,7 @@ pub struct Faults {
 pub struct Follower {
     slot: usize,
     name: String,
-    ports: Ports,
+    ports: FollowerPorts,
     ctrl: FollowerController,
     realtime: bool,
     /// How long to sleep at most: after a tick, while the leader is late, while braking.
@@ -80,7 +68,14 @@ impl Step for Follower {
 impl Follower {
     /// Follower `slot` (1-based) of `scenario`, named `name`; `resume`: joining a run already
     /// under way (a restart).
-    pub fn new(slot: usize, name: String, ports: Ports, scenario: Scenario, resume: bool, faults: Faults) -> Self {
+    pub fn new(
+        slot: usize,
+        name: String,
+        ports: FollowerPorts,
+        scenario: Scenario,
+        resume: bool,
+        faults: Faults,
+    ) -> Self {
         let realtime = scenario.timing.mode == TimingMode::Realtime;
         let period = Duration::from_secs_f64(scenario.period);
         // Realtime: the timer fires 3 periods after a tick if no leader state comes; it paces the

@@ -5,12 +5,12 @@
 mod step;
 
 use clap::Parser;
-use formation_ipc::harness::{self, Latest};
-use formation_ipc::messages::{LeaderEvents, LeaderState, Measurement, Scan};
+use formation_ipc::harness;
+use formation_ipc::ports::LeaderPorts;
 use formation_ipc::process::{RunArgs, main_with};
-use formation_ipc::transport::{self, CommandOutlet, Outlet, Role, Sizing, Topic, announce_ready};
+use formation_ipc::transport::{self, Role, Sizing, announce_ready};
 use std::process::ExitCode;
-use step::{GUARD_NS, Leader, Ports};
+use step::{GUARD_NS, Leader};
 
 /// The leader of a formation run.
 ///
@@ -45,17 +45,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let config = transport::config(&args.run.run_id)?;
     let node = transport::node(&config, "leader")?;
     let sizing = Sizing::of(&scenario)?;
-    // One wake-up a tick, on the scan: the plant publishes the measurement of tick k before the
-    // truth the sensor scans, so the scan of tick k finds the measurement already here (on one
-    // host; from a bridge it may come later: see `step::RETRY_NS`). The measurement is read only.
-    let measurement = Latest::open(&node, &Topic::Measurement, sizing, Measurement::ZERO)?;
-    let (scan, wakes) = harness::trigger(&node, &Topic::Scan, sizing, Scan::ZERO)?;
-    let state_out = Outlet::<LeaderState>::open(&node, &Topic::Leader, sizing)?;
-    let events_out = Outlet::<LeaderEvents>::open(&node, &Topic::LeaderEvents, sizing)?;
-    let command = CommandOutlet::open(&node, 0, "leader", sizing)?;
+    // One wake-up a tick, on the scan (a scan from a bridge may come before its measurement:
+    // see `step::RETRY_NS`).
+    let (ports, wakes) = LeaderPorts::open(&node, sizing)?;
     announce_ready(&node, Role::Robot(0), sizing)?;
-
-    let ports = Ports { measurement, scan, state_out, events_out, command };
     let mut leader = Leader::new(ports, &scenario, args.resume_from.as_deref())?;
     harness::run("leader loop", &wakes, transport::now_ns() + GUARD_NS, &mut leader)
 }

@@ -8,6 +8,7 @@ use formation_core::scenario::{Scenario, TimingMode};
 use formation_core::sensor::{HeldScan, ObstacleReading, SCAN_HOLD_TICKS, SCAN_LATE_WARN, ScanClock};
 use formation_ipc::harness::{Latest, Step};
 use formation_ipc::messages::{CommandWire, LeaderEvents, LeaderState, Measurement, Scan};
+use formation_ipc::ports::LeaderPorts;
 use formation_ipc::transport::{CommandOutlet, Outlet};
 use nalgebra::Vector2;
 use std::path::Path;
@@ -20,20 +21,6 @@ const SCAN_WAIT_NS: i64 = 2_000_000;
 const RETRY_NS: i64 = 1_000_000;
 /// Lockstep, or before the first scan: how often the leader looks at its inputs unprompted.
 pub const GUARD_NS: i64 = 50_000_000;
-
-/// The leader's inputs and outlets.
-pub struct Ports {
-    /// The plant's measurements (read only).
-    pub measurement: Latest<Measurement>,
-    /// The obstacle sensor's scans (the trigger).
-    pub scan: Latest<Scan>,
-    /// The leader's state, for the followers.
-    pub state_out: Outlet<LeaderState>,
-    /// The leader's IOAA events and corrective control.
-    pub events_out: Outlet<LeaderEvents>,
-    /// The leader's command.
-    pub command: CommandOutlet,
-}
 
 /// The leader's outlets and the messages it fills for them.
 struct Outlets {
@@ -93,7 +80,7 @@ impl Step for Leader {
 impl Leader {
     /// The leader of `scenario` on `ports`. `resume_from`: a restarted leader, the flight log
     /// whose ticks it replays to take up its predecessor's state (see `--resume-from`).
-    pub fn new(ports: Ports, scenario: &Scenario, resume_from: Option<&Path>) -> anyhow::Result<Self> {
+    pub fn new(ports: LeaderPorts, scenario: &Scenario, resume_from: Option<&Path>) -> anyhow::Result<Self> {
         let mut ctrl = LeaderController::new(scenario);
         let mut lost = vec![false; scenario.followers.len() + 1];
         let mut last: Option<u64> = None;
@@ -107,7 +94,7 @@ impl Leader {
         // then stops commanding (the plant brakes it). Lockstep waits for the scan, as the plant
         // waits for the command.
         let period_ns = (scenario.period * 1e9).round() as i64;
-        let Ports { measurement, scan, state_out, events_out, command } = ports;
+        let LeaderPorts { measurement, scan, state_out, events_out, command } = ports;
         let (state, ev) = (Box::new(LeaderState::ZERO), Box::new(LeaderEvents::ZERO));
         Ok(Self {
             measurement,

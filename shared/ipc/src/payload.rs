@@ -7,8 +7,8 @@
 //! that grow with the robots go as a slice as long as the run has robots, with their fixed
 //! fields in the sample's user header: the records ([`Record`]: a [`RecordHeader`] and a
 //! [`RecordEntry`] per robot; 514 queue slots for each subscriber), the scans ([`Scan`]: a
-//! [`ScanHeader`] and a [`ScanEntry`] per robot; 1 kB a robot) and the measurements
-//! ([`Measurement`]: a [`MeasurementHeader`] and a [`MeasurementEntry`] per robot; every robot
+//! [`TickHeader`] and a [`ScanEntry`] per robot; 1 kB a robot) and the measurements
+//! ([`Measurement`]: a [`TickHeader`] and a [`MeasurementEntry`] per robot; every robot
 //! subscribes). A 2-follower run's record sample is 3 rows of 120 bytes, not 129. The others
 //! go whole: the truth (read by the sensor alone), the leader state (its rows are the
 //! followers' slots, 48 bytes each), the IOAA events (sized by the obstacle cap) and the
@@ -153,8 +153,8 @@ macro_rules! rows {
 }
 
 rows!(Record, RecordEntry, RecordHeader);
-rows!(Scan, ScanEntry, ScanHeader);
-rows!(Measurement, MeasurementEntry, MeasurementHeader);
+rows!(Scan, ScanEntry, TickHeader);
+rows!(Measurement, MeasurementEntry, TickHeader);
 
 /// A row type's copies to and from its payload struct.
 trait Row<T>: Sized {
@@ -225,14 +225,31 @@ impl Row<Record> for RecordEntry {
     }
 }
 
-/// The fixed fields of a [`Scan`].
+/// The fixed fields of a [`Scan`] or a [`Measurement`]: the tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.ScanHeader")]
-pub struct ScanHeader {
+#[type_name("formation.v1.TickHeader")]
+pub struct TickHeader {
     /// Tick k.
     pub tick: u64,
 }
+
+/// [`Head`] of a payload whose fixed fields are its tick and its robot count.
+macro_rules! tick_header {
+    ($($t:ty),*) => {$(
+        impl Head<$t> for TickHeader {
+            fn of(value: &$t) -> Self {
+                Self { tick: value.tick }
+            }
+
+            fn set(&self, into: &mut $t, robots: usize) {
+                (into.tick, into.robots) = (self.tick, robots as u32);
+            }
+        }
+    )*};
+}
+
+tick_header!(Scan, Measurement);
 
 /// One robot's scan on the wire: up to [`MAX_OBSTACLES`] readings.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -247,16 +264,6 @@ pub struct ScanEntry {
     pub readings: [Reading; MAX_OBSTACLES],
 }
 
-impl Head<Scan> for ScanHeader {
-    fn of(s: &Scan) -> Self {
-        Self { tick: s.tick }
-    }
-
-    fn set(&self, into: &mut Scan, robots: usize) {
-        (into.tick, into.robots) = (self.tick, robots as u32);
-    }
-}
-
 impl Row<Scan> for ScanEntry {
     fn of(s: &Scan, i: usize) -> Self {
         Self { count: s.counts[i], reserved: 0, readings: s.readings[i] }
@@ -267,15 +274,6 @@ impl Row<Scan> for ScanEntry {
         into.counts[i] = c as u32;
         into.readings[i][..c].copy_from_slice(&self.readings[..c]);
     }
-}
-
-/// The fixed fields of a [`Measurement`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[repr(C)]
-#[type_name("formation.v1.MeasurementHeader")]
-pub struct MeasurementHeader {
-    /// Tick k.
-    pub tick: u64,
 }
 
 /// One robot's measurement on the wire.
@@ -291,16 +289,6 @@ pub struct MeasurementEntry {
     pub lost: u8,
     /// Reserved.
     pub reserved: [u8; 7],
-}
-
-impl Head<Measurement> for MeasurementHeader {
-    fn of(m: &Measurement) -> Self {
-        Self { tick: m.tick }
-    }
-
-    fn set(&self, into: &mut Measurement, robots: usize) {
-        (into.tick, into.robots) = (self.tick, robots as u32);
-    }
 }
 
 impl Row<Measurement> for MeasurementEntry {

@@ -1,9 +1,11 @@
 //! The port sets a run's processes join with, opened in one place so each binary and the
 //! benchmark floor's role of it open the same services in the same order.
 
-use crate::messages::{LeaderEvents, Measurement, Progress, Record, Truth};
+use crate::harness::{self, Latest};
+use crate::messages::{LeaderEvents, LeaderState, Measurement, Progress, Record, Scan, Truth};
 use crate::transport::{
-    self, CommandSubscriber, Inlet, Ipc, Outlet, Sizing, Timer, Topic, TransportError, command_subscriber, events,
+    self, CommandOutlet, CommandSubscriber, Inlet, Ipc, Outlet, Sizing, Timer, Topic, TransportError,
+    command_subscriber, events,
 };
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -40,6 +42,72 @@ impl PlantPorts {
             wakes: transport::listener(node, events::COMMANDS, sizing)?,
             start: transport::listener(node, events::START, sizing)?,
         })
+    }
+}
+
+/// The leader's ports: the plant's measurements and the sensor's scans in, its state, its
+/// events and its command out.
+#[derive(Debug)]
+pub struct LeaderPorts {
+    /// The plant's measurements (read only).
+    pub measurement: Latest<Measurement>,
+    /// The obstacle sensor's scans (the trigger).
+    pub scan: Latest<Scan>,
+    /// The leader's state, for the followers.
+    pub state_out: Outlet<LeaderState>,
+    /// The leader's IOAA events and corrective control.
+    pub events_out: Outlet<LeaderEvents>,
+    /// The leader's command.
+    pub command: CommandOutlet,
+}
+
+impl LeaderPorts {
+    /// Opens the leader's ports of a run of `sizing`, and the listener of its one wake-up a
+    /// tick, on the scan: the plant publishes the measurement of tick k before the truth the
+    /// sensor scans, so the scan of tick k finds the measurement already here (on one host;
+    /// from a bridge it may come later).
+    pub fn open(node: &Node<Ipc>, sizing: Sizing) -> Result<(Self, Listener<Ipc>), TransportError> {
+        let measurement = Latest::open(node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+        let (scan, wakes) = harness::trigger(node, &Topic::Scan, sizing, Scan::ZERO)?;
+        let state_out = Outlet::open(node, &Topic::Leader, sizing)?;
+        let events_out = Outlet::open(node, &Topic::LeaderEvents, sizing)?;
+        let command = CommandOutlet::open(node, 0, "leader", sizing)?;
+        Ok((Self { measurement, scan, state_out, events_out, command }, wakes))
+    }
+}
+
+/// A follower's ports: the plant's measurements, the leader's state and (for the safety layer)
+/// the scans in, its command out.
+#[derive(Debug)]
+pub struct FollowerPorts {
+    /// The plant's measurements (read only).
+    pub measurement: Latest<Measurement>,
+    /// The leader's state (the trigger).
+    pub leader: Latest<LeaderState>,
+    /// The safety layer needs this robot's obstacle scan; in paper mode it is not read.
+    pub scan: Option<Latest<Scan>>,
+    /// This robot's command.
+    pub command: CommandOutlet,
+}
+
+impl FollowerPorts {
+    /// Opens the ports of robot `slot` (named `name`) of a run of `sizing`, the scans only if
+    /// `scan`, and the listener of its one wake-up a tick, on the leader's state: the leader's
+    /// state of tick k is published after the leader read the measurement and the scan of tick
+    /// k, so both are in this process's queues when it comes (on one host; from a bridge they
+    /// may come after it).
+    pub fn open(
+        node: &Node<Ipc>,
+        slot: usize,
+        name: &str,
+        sizing: Sizing,
+        scan: bool,
+    ) -> Result<(Self, Listener<Ipc>), TransportError> {
+        let measurement = Latest::open(node, &Topic::Measurement, sizing, Measurement::ZERO)?;
+        let (leader, wakes) = harness::trigger(node, &Topic::Leader, sizing, LeaderState::ZERO)?;
+        let scan = if scan { Some(Latest::open(node, &Topic::Scan, sizing, Scan::ZERO)?) } else { None };
+        let command = CommandOutlet::open(node, slot, name, sizing)?;
+        Ok((Self { measurement, leader, scan, command }, wakes))
     }
 }
 
