@@ -379,7 +379,11 @@ impl LeaderController {
             None => u,
         };
         let (u, safety) = match &mut self.safety {
-            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            Some(f) => {
+                // Away from its reference it steers round the followers (SafetyFilter docs).
+                f.steer_round_robots(self.recovery.is_some() && (est.xy() - r.pose.xy()).norm() > ROUTE_FROM);
+                f.filter(u, &Surroundings { own: *z, others, scan })
+            }
             None => (u, Intervention::None),
         };
         self.base = base[1];
@@ -1012,7 +1016,10 @@ impl FollowerController {
         let toward_zero = |x: f64, step: f64| x.signum() * (x.abs() - step).max(0.0);
         let u = Command::new(toward_zero(last.x, a_max * t), toward_zero(last.y, alpha_max * t));
         let (u, safety) = match &mut self.safety {
-            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            Some(f) => {
+                f.steer_round_robots(false);
+                f.filter(u, &Surroundings { own: *z, others, scan })
+            }
             None => (u, Intervention::None),
         };
         self.last_u = Some(u);
@@ -1093,7 +1100,11 @@ impl FollowerController {
         };
         let u = self.soft.limit(saturate(u, &self.limits), self.applied, &self.limits, t);
         let (u, safety) = match &mut self.safety {
-            Some(f) => f.filter(u, &Surroundings { own: *z, others, scan }),
+            Some(f) => {
+                // Away from its slot it steers round the other robots (SafetyFilter docs).
+                f.steer_round_robots(self.recovery.is_some() && (own.xy() - reference.pose.xy()).norm() > ROUTE_FROM);
+                f.filter(u, &Surroundings { own: *z, others, scan })
+            }
             None => (u, Intervention::None),
         };
         self.last_u = Some(u);

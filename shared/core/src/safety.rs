@@ -36,7 +36,29 @@
 //! facing into the boundary) turns in place toward the boundary's tangent on the side it faces,
 //! a little outward so the conditions let it move, instead of keeping the nominal turn: that
 //! points it at a goal behind the obstacle and keeps it there for good.
-//! A nominal command that meets every condition is returned unchanged, bit for bit.
+//! A nominal command that meets every condition is returned unchanged, bit for bit (but for
+//! the [`BACK_TIME`] of backing out of a corner, below).
+//!
+//! Two additions for robots among robots (`filter` mode's formation keeping):
+//! - **Steering round robots.** While the controller asks for it
+//!   ([`SafetyFilter::steer_round_robots`]: a follower away from its slot, a leader away from
+//!   its reference), other robots get the look-ahead condition too, at half the budget like
+//!   their centre condition: 2T (p_a − q)·(v e + a ω e⊥) ≥ −γ (|p_a − q|² − (d_s' + a)²) / 2,
+//!   d_s' the robots' d_s. Without it nothing steers a robot round another: the centre
+//!   condition only brakes it, and with measurement noise its speed at the boundary jitters
+//!   (by up to 1 m/s from one tick to the next, from the ±3 cm of the measured distance), so the turn along the boundary
+//!   below, which needs it to stand still, hardly ever came: a follower stood face to face with
+//!   the other for 6 s while its slot moved 3 m away (sweep seed 4040 `--noise`, field 24).
+//!   In formation the robots keep the paper's command (the condition is off).
+//! - **Backing out of a corner** ([`HOLD_TIME`]): a robot that has not moved [`HELD_RADIUS`]
+//!   in that long while its nominal command drives and the filter changes it, held by
+//!   conditions it cannot leave forward, drives for [`BACK_TIME`] along the sum of the outward
+//!   normals of the boundaries it is at (backward if that points behind it), through the same
+//!   filter. Two followers that entered a gap between two obstacles abreast, each held by an
+//!   obstacle and the other, stood there for the last 26 s of a run (a deadlock of the kind
+//!   Grover et al., "Deadlock analysis and resolution for multi-robot systems", WAFR 2020,
+//!   describe for barrier-filtered robots): the free directions of a robot in such a corner
+//!   all point back.
 
 use crate::model::{Command, Pose};
 use crate::sensor::ObstacleReading;
@@ -104,6 +126,17 @@ pub struct SafetyFilter {
     /// had a clear one sent the robot: kept when the way ahead is blocked head-on, so a robot
     /// does not rock between sides.
     escape_side: f64,
+    /// Whether other robots get the look-ahead condition this tick.
+    steer_robots: bool,
+    /// Where the robot was when it was last seen to move (or its nominal command did not
+    /// drive, or the filter let it pass), and for how many ticks it has stayed within
+    /// [`HELD_RADIUS`] of it since.
+    anchor: Option<Vector2<f64>>,
+    held: u32,
+    /// Ticks of backing out of a corner left.
+    backing: u32,
+    /// [`HOLD_TIME`] (s).
+    hold_time: f64,
 }
 
 /// What the robot knows around it this tick.
@@ -130,11 +163,80 @@ impl SafetyFilter {
             soft: Vec::new(),
             normals: Vec::new(),
             escape_side: 1.0,
+            steer_robots: false,
+            anchor: None,
+            held: 0,
+            backing: 0,
+            hold_time: HOLD_TIME,
         }
     }
 
-    /// Filters `nominal` (already within the limits).
+    /// Whether the other robots get the look-ahead (steering) condition from now on: the
+    /// controller turns it on while its robot is away from its reference (module docs).
+    pub fn steer_round_robots(&mut self, on: bool) {
+        self.steer_robots = on;
+    }
+
+    /// Filters `nominal` (already within the limits); a robot held in a corner backs out of
+    /// it (module docs).
     pub fn filter(&mut self, nominal: Command, env: &Surroundings<'_>) -> (Command, Intervention) {
+        let drives = nominal.x.abs() > 4.0 * STALL_V;
+        let nominal = match self.backing {
+            0 => nominal,
+            _ => {
+                self.backing -= 1;
+                self.back_out(env).unwrap_or(nominal)
+            }
+        };
+        let (u, intervention) = self.filter_nominal(nominal, env);
+        let p = env.own.xy();
+        let stayed = self.anchor.is_some_and(|a| (p - a).norm() <= HELD_RADIUS);
+        if drives && stayed && intervention != Intervention::None && self.backing == 0 {
+            self.held += 1;
+        } else {
+            self.held = 0;
+            self.anchor = Some(p);
+        }
+        if self.held as f64 * self.period >= self.hold_time {
+            self.backing = (BACK_TIME / self.period).round() as u32;
+            self.held = 0;
+            self.anchor = None;
+        }
+        (u, intervention)
+    }
+
+    /// The command that backs out of a corner: along the sum of the outward normals of the
+    /// boundaries within [`BACK_NEAR`] (obstacles' d_s, robots' d_s plus the margin), forward
+    /// if that points ahead, else backward, turning toward it; `None` when no boundary is that
+    /// near.
+    fn back_out(&self, env: &Surroundings<'_>) -> Option<Command> {
+        let (sin, cos) = env.own.z.sin_cos();
+        let mut n = Vector2::zeros();
+        for r in env.scan {
+            let d = r.rel.x.hypot(r.rel.y);
+            if d < self.d_s + BACK_NEAR {
+                // The obstacle is at rel in the body frame: outward is −rel.
+                n -= Vector2::new(r.rel.x, r.rel.y) / d.max(1e-9);
+            }
+        }
+        let dr = self.d_s + self.params.robot_margin;
+        for q in env.others {
+            let d = env.own.xy() - q;
+            let m = d.norm();
+            if m < dr + BACK_NEAR {
+                n += Vector2::new(cos * d.x + sin * d.y, -sin * d.x + cos * d.y) / m.max(1e-9);
+            }
+        }
+        let n = n.try_normalize(1e-9)?;
+        let (v, turn) = if n.x >= 0.0 { (BACK_SPEED, n.y.atan2(n.x)) } else { (-BACK_SPEED, (-n.y).atan2(-n.x)) };
+        Some(Command::new(
+            v.clamp(-self.v_max, self.v_max),
+            (ESCAPE_GAIN * turn).clamp(-self.omega_max, self.omega_max),
+        ))
+    }
+
+    /// [`Self::filter`] without the corner rule.
+    fn filter_nominal(&mut self, nominal: Command, env: &Surroundings<'_>) -> (Command, Intervention) {
         let t = self.period;
         let gamma = (self.params.decay * t).clamp(1e-6, 1.0);
         // The boundary itself, 1 µm out: h_{k+1} ≥ (1 − γ) h_k holds exactly in real numbers,
@@ -173,6 +275,13 @@ impl SafetyFilter {
             // d in the body frame: rotated by −θ.
             let body = Vector2::new(cos * d.x + sin * d.y, -sin * d.x + cos * d.y);
             self.normals.push(body / n2.sqrt().max(1e-9));
+            if self.steer_robots {
+                // Look-ahead point: p_a − q = d + a e; e⊥ = (−sin θ, cos θ).
+                let da = d + a * e;
+                let ha = da.norm_squared() - (dr + a) * (dr + a);
+                let normal = Vector2::new(-sin, cos);
+                self.soft.push(Half { a: [2.0 * t * da.dot(&e), 2.0 * t * a * da.dot(&normal)], b: -gamma * ha / 2.0 });
+            }
         }
         let u0 = [nominal.x, nominal.y];
         if self.hard.iter().chain(&self.soft).all(|c| c.holds(u0)) {
@@ -246,6 +355,24 @@ impl SafetyFilter {
 /// How fast a robot held at the boundary turns to the way along it (1/s, times the heading
 /// error).
 const ESCAPE_GAIN: f64 = 5.0;
+
+/// How long (s) a robot may stand held (within [`HELD_RADIUS`], its nominal command driving,
+/// the filter changing it) before it backs out of the corner it is in. Chosen on sweep seeds
+/// 8642, 2468, 4040, 31415, 97531, 12121, 555111 and 20261220 and five more (200 fields, four
+/// cases): 0.5 s left more fields with a follower beyond 3 m (22 of 10400 against 14): it
+/// backed robots out of places they would have passed a moment later.
+pub const HOLD_TIME: f64 = 1.0;
+
+/// How far (m) a robot may move and still count as standing: its measured position jitters by
+/// centimetres with noise on, and the filter lets it rock at the boundary.
+pub const HELD_RADIUS: f64 = 0.15;
+
+/// How long (s) a robot backs out of a corner, and how fast (m/s).
+pub const BACK_TIME: f64 = 0.5;
+const BACK_SPEED: f64 = 0.5;
+
+/// A boundary within this distance (m) of the robot counts for backing out.
+const BACK_NEAR: f64 = 0.1;
 
 /// How far outward of the tangent the escape heading points (the tangent plus this times the
 /// outward normal: 0.2 is 11°).
@@ -416,6 +543,85 @@ mod tests {
         let (to_goal, to_obstacle) = pursue(Pose::new(-2.0, 0.1, 0.0), Vector2::new(3.0, 0.0), &o, 800);
         assert!(to_goal < 0.1, "got only within {to_goal} m of the goal");
         assert!(to_obstacle >= 0.6, "{to_obstacle}");
+    }
+
+    #[test]
+    fn a_robot_away_from_its_slot_steers_round_another_instead_of_stopping_at_it() {
+        // Straight at a robot standing 2 m ahead, 5 cm off the line, nominal 1 m/s ahead.
+        let other = [Vector2::new(2.0, 0.05)];
+        let run = |steer: bool| {
+            let mut f = filter();
+            f.steer_round_robots(steer);
+            let (mut s, mut closest) = (Pose::new(0.0, 0.0, 0.0), f64::INFINITY);
+            for _ in 0..400 {
+                let (u, _) = f.filter(Command::new(1.0, 0.0), &Surroundings { own: s, others: &other, scan: &[] });
+                s = step(&s, &u, 0.01);
+                closest = closest.min((s.xy() - other[0]).norm());
+            }
+            (s, closest)
+        };
+        let (held, _) = run(false);
+        assert!(held.x < 1.45, "without steering the centre condition holds it behind: {held:?}");
+        let (past, closest) = run(true);
+        assert!(past.x > 2.2, "it went round: {past:?}");
+        assert!(closest >= 0.6, "{closest}");
+    }
+
+    /// Two robots pursuing `goals` (1 m/s, turning at 3 times the bearing error) from `start`
+    /// past `obstacles`, steering round each other, for `ticks`; the robots' d_s is 0.7 m. The
+    /// closest each came to its goal, and the least clearance to an obstacle and between them.
+    fn pursue_two(
+        start: [Pose; 2],
+        goals: [Vector2<f64>; 2],
+        obstacles: &[Vector2<f64>],
+        hold_time: f64,
+        ticks: usize,
+    ) -> ([f64; 2], f64, f64) {
+        let params = SafetyParams { robot_margin: 0.1, ..SafetyParams::default() };
+        let mut filters = [0, 1].map(|_| SafetyFilter::new(params, 0.6, 0.01, 5.0, 10.0));
+        for f in &mut filters {
+            f.steer_round_robots(true);
+            f.hold_time = hold_time;
+        }
+        let mut s = start;
+        let (mut to_goal, mut to_obstacle, mut apart) = ([f64::INFINITY; 2], f64::INFINITY, f64::INFINITY);
+        let mut readings = Vec::new();
+        for _ in 0..ticks {
+            let now = s;
+            for i in 0..2 {
+                scan(&now[i], obstacles, 4.0, &mut readings);
+                let d = goals[i] - now[i].xy();
+                to_goal[i] = to_goal[i].min(d.norm());
+                let bearing = crate::angle::wrap(d.y.atan2(d.x) - now[i].z);
+                let nominal = Command::new(1.0, (3.0 * bearing).clamp(-10.0, 10.0));
+                let other = [now[1 - i].xy()];
+                let (u, _) = filters[i].filter(nominal, &Surroundings { own: now[i], others: &other, scan: &readings });
+                s[i] = step(&now[i], &u, 0.01);
+                to_obstacle = obstacles.iter().map(|o| (s[i].xy() - o).norm()).fold(to_obstacle, f64::min);
+            }
+            apart = apart.min((s[0].xy() - s[1].xy()).norm());
+        }
+        (to_goal, to_obstacle, apart)
+    }
+
+    #[test]
+    fn two_robots_abreast_in_a_gap_for_one_back_out_of_it_and_pass() {
+        // Field 165 of wedge sweep seed 60606 with noise: f1 and f2 abreast at the mouth of a
+        // 1.6 m gap between two obstacles, each at d_s from an obstacle and d_s + margin from
+        // the other, their slots beyond the gap. Every way forward of either closes on the
+        // obstacle or the other robot: they stood there for the last 26 s of the run.
+        let obstacles = [Vector2::new(2.432, 11.891), Vector2::new(0.949, 12.528)];
+        let start = [Pose::new(1.302, 12.02, 1.3), Pose::new(1.877, 11.614, 0.2)];
+        let goals = [Vector2::new(1.27, 16.4), Vector2::new(3.18, 16.6)];
+        // Without the corner rule neither moves.
+        let (to_goal, to_obstacle, apart) = pursue_two(start, goals, &obstacles, f64::INFINITY, 1500);
+        assert!(to_goal.iter().all(|d| *d > 4.0), "{to_goal:?}");
+        assert!(to_obstacle >= 0.6 && apart >= 0.7, "{to_obstacle} {apart}");
+        // With it f1 backs out and f2 goes through (f1's goal is behind the obstacle, and a
+        // pursuit straight at it has no way round: in a run the route gives it one).
+        let (to_goal, to_obstacle, apart) = pursue_two(start, goals, &obstacles, HOLD_TIME, 1500);
+        assert!(to_goal[1] < 0.05, "{to_goal:?}");
+        assert!(to_obstacle >= 0.6 && apart >= 0.7, "{to_obstacle} {apart}");
     }
 
     proptest! {
