@@ -359,8 +359,10 @@ const ESCAPE_GAIN: f64 = 5.0;
 /// How long (s) a robot may stand held (within [`HELD_RADIUS`], its nominal command driving,
 /// the filter changing it) before it backs out of the corner it is in. Chosen on sweep seeds
 /// 8642, 2468, 4040, 31415, 97531, 12121, 555111 and 20261220 and five more (200 fields, four
-/// cases): 0.5 s left more fields with a follower beyond 3 m (22 of 10400 against 14): it
-/// backed robots out of places they would have passed a moment later.
+/// cases): in a trial build 0.5 s left more fields with a follower beyond 3 m (22 of 10400
+/// against 14): it backed robots out of places they would have passed a moment later. 2 s did
+/// no better than 1 s (14 against 15 with this build) and left the two followers of wedge +
+/// noise seed 60606 field 165 in their corner 1 s longer (3.9 m from a slot against 1.8 m).
 pub const HOLD_TIME: f64 = 1.0;
 
 /// How far (m) a robot may move and still count as standing: its measured position jitters by
