@@ -122,6 +122,8 @@ pub struct SafetyFilter {
     soft: Vec<Half>,
     /// The body-frame unit normal (pointing away) of each centre condition in `hard`.
     normals: Vec<Vector2<f64>>,
+    /// How far (m) the robot is outside the boundary of each centre condition in `hard`.
+    gaps: Vec<f64>,
     /// The side (+1 left, −1 right, in the body frame) to which the last boundary turn that
     /// had a clear one sent the robot: kept when the way ahead is blocked head-on, so a robot
     /// does not rock between sides.
@@ -162,6 +164,7 @@ impl SafetyFilter {
             hard: Vec::new(),
             soft: Vec::new(),
             normals: Vec::new(),
+            gaps: Vec::new(),
             escape_side: 1.0,
             steer_robots: false,
             anchor: None,
@@ -181,14 +184,9 @@ impl SafetyFilter {
     /// it (module docs).
     pub fn filter(&mut self, nominal: Command, env: &Surroundings<'_>) -> (Command, Intervention) {
         let drives = nominal.x.abs() > 4.0 * STALL_V;
-        let nominal = match self.backing {
-            0 => nominal,
-            _ => {
-                self.backing -= 1;
-                self.back_out(env).unwrap_or(nominal)
-            }
-        };
-        let (u, intervention) = self.filter_nominal(nominal, env);
+        let back = self.backing > 0;
+        self.backing = self.backing.saturating_sub(1);
+        let (u, intervention) = self.filter_nominal(nominal, env, back);
         let p = env.own.xy();
         let stayed = self.anchor.is_some_and(|a| (p - a).norm() <= HELD_RADIUS);
         if drives && stayed && intervention != Intervention::None && self.backing == 0 {
@@ -206,27 +204,16 @@ impl SafetyFilter {
     }
 
     /// The command that backs out of a corner: along the sum of the outward normals of the
-    /// boundaries within [`BACK_NEAR`] (obstacles' d_s, robots' d_s plus the margin), forward
-    /// if that points ahead, else backward, turning toward it; `None` when no boundary is that
-    /// near.
-    fn back_out(&self, env: &Surroundings<'_>) -> Option<Command> {
-        let (sin, cos) = env.own.z.sin_cos();
-        let mut n = Vector2::zeros();
-        for r in env.scan {
-            let d = r.rel.x.hypot(r.rel.y);
-            if d < self.d_s + BACK_NEAR {
-                // The obstacle is at rel in the body frame: outward is −rel.
-                n -= Vector2::new(r.rel.x, r.rel.y) / d.max(1e-9);
-            }
-        }
-        let dr = self.d_s + self.params.robot_margin;
-        for q in env.others {
-            let d = env.own.xy() - q;
-            let m = d.norm();
-            if m < dr + BACK_NEAR {
-                n += Vector2::new(cos * d.x + sin * d.y, -sin * d.x + cos * d.y) / m.max(1e-9);
-            }
-        }
+    /// centre conditions whose boundary is within [`BACK_NEAR`] (conditions built this tick),
+    /// forward if that points ahead, else backward, turning toward it; `None` when no boundary
+    /// is that near.
+    fn back_out(&self) -> Option<Command> {
+        let n = self
+            .normals
+            .iter()
+            .zip(&self.gaps)
+            .filter(|(_, g)| **g < BACK_NEAR)
+            .fold(Vector2::zeros(), |acc, (n, _)| acc + n);
         let n = n.try_normalize(1e-9)?;
         let (v, turn) = if n.x >= 0.0 { (BACK_SPEED, n.y.atan2(n.x)) } else { (-BACK_SPEED, (-n.y).atan2(-n.x)) };
         Some(Command::new(
@@ -235,8 +222,9 @@ impl SafetyFilter {
         ))
     }
 
-    /// [`Self::filter`] without the corner rule.
-    fn filter_nominal(&mut self, nominal: Command, env: &Surroundings<'_>) -> (Command, Intervention) {
+    /// [`Self::filter`] without the corner rule's bookkeeping; `back`: the nominal command is
+    /// replaced by [`Self::back_out`]'s.
+    fn filter_nominal(&mut self, nominal: Command, env: &Surroundings<'_>, back: bool) -> (Command, Intervention) {
         let t = self.period;
         let gamma = (self.params.decay * t).clamp(1e-6, 1.0);
         // The boundary itself, 1 µm out: h_{k+1} ≥ (1 − γ) h_k holds exactly in real numbers,
@@ -247,6 +235,7 @@ impl SafetyFilter {
         self.hard.clear();
         self.soft.clear();
         self.normals.clear();
+        self.gaps.clear();
         let (sin, cos) = env.own.z.sin_cos();
         let e = Vector2::new(cos, sin);
         for r in env.scan {
@@ -254,7 +243,9 @@ impl SafetyFilter {
             let (x, y) = (r.rel.x, r.rel.y);
             let h = x * x + y * y - ds2;
             self.hard.push(Half { a: [-2.0 * t * x, 0.0], b: -gamma * h });
-            self.normals.push(-Vector2::new(x, y) / (x * x + y * y).sqrt().max(1e-9));
+            let dist = (x * x + y * y).sqrt();
+            self.normals.push(-Vector2::new(x, y) / dist.max(1e-9));
+            self.gaps.push(dist - ds);
             // Look-ahead point: p_a − o = (a − x, −y) in the body frame.
             let (dx, dy) = (a - x, -y);
             let ra = ds + a;
@@ -275,6 +266,7 @@ impl SafetyFilter {
             // d in the body frame: rotated by −θ.
             let body = Vector2::new(cos * d.x + sin * d.y, -sin * d.x + cos * d.y);
             self.normals.push(body / n2.sqrt().max(1e-9));
+            self.gaps.push(n2.sqrt() - dr);
             if self.steer_robots {
                 // Look-ahead point: p_a − q = d + a e; e⊥ = (−sin θ, cos θ).
                 let da = d + a * e;
@@ -283,6 +275,7 @@ impl SafetyFilter {
                 self.soft.push(Half { a: [2.0 * t * da.dot(&e), 2.0 * t * a * da.dot(&normal)], b: -gamma * ha / 2.0 });
             }
         }
+        let nominal = if back { self.back_out().unwrap_or(nominal) } else { nominal };
         let u0 = [nominal.x, nominal.y];
         if self.hard.iter().chain(&self.soft).all(|c| c.holds(u0)) {
             return (nominal, Intervention::None);
