@@ -1203,7 +1203,8 @@ mod tests {
         // reference slows to σ_min before the obstacle comes into range.
         let (_, formed) = drive_among("filter", 3000, &obstacle, |_, l, s| on_slots(l, s));
         let held_at = Vector2::new(1.0, 1.0);
-        let (held, waited) = drive_among("filter", 3000, &obstacle, |k, l, s| {
+        // (60 s: at σ_min the reference covers the first 10 s of its path in about 55.)
+        let (held, waited) = drive_among("filter", 6000, &obstacle, |k, l, s| {
             let mut p = on_slots(l, s);
             if k >= 200 {
                 p[1] = held_at;

@@ -36,7 +36,15 @@ pub struct PacingParams {
     pub dead_zone: f64,
     /// e₁: from this error on the reference moves at `min_rate` (m).
     pub full: f64,
-    /// σ_min.
+    /// σ_min: 0.15 by default. At 0.3 a follower held 3 m behind its slot by obstacles and
+    /// the other followers still saw its slot move away at 0.3-0.7 m/s (an outer slot of a
+    /// wedge in a turn moves faster than the leader), and 27 of 15200 fields (19 sweep seeds of
+    /// 200 fields, two-follower and wedge, with and without noise) had a follower beyond 3 m,
+    /// worst 5.75 m. At 0.15: 16, worst 4.19 m, lower on each of three groups of seeds (13
+    /// seeds 15 → 9, three more 5 → 3, three chosen after the change 7 → 4). The cost is
+    /// time: a formation that waits longer is still among its obstacles later, and fields
+    /// not back at the end of a 40 s run went from 3 to 9 (at most 2 of 200). At 0.1 the
+    /// worst field's RMS rose past 1 m and 9 wedge fields with noise were not back.
     pub min_rate: f64,
     /// Bound on the reference's acceleration from a change of σ (m/s²).
     pub a_max: f64,
@@ -44,7 +52,7 @@ pub struct PacingParams {
 
 impl Default for PacingParams {
     fn default() -> Self {
-        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.3, a_max: 2.0 }
+        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.15, a_max: 2.0 }
     }
 }
 
