@@ -493,6 +493,10 @@ struct Recovery {
     route_radius: f64,
     /// The reference heading of the last tick the tracked point moved ([`Self::steady`]).
     heading: Option<f64>,
+    /// The shift of the point aimed at while giving way ([`Self::give_way`]), and the
+    /// distance to another robot within which this one gives way.
+    shift: Vector2<f64>,
+    yield_radius: f64,
     /// ψ, the heading of the formation frame the slot is laid out in at the last tick
     /// ([`Recovery::frame`]).
     frame: Option<(f64, f64)>,
@@ -546,6 +550,29 @@ const ROUTE_LOOKAHEAD: f64 = 0.6;
 /// not used to choose it, 29 without and 17 at 0.75.
 const ROBOT_DETOUR: f64 = 0.75;
 
+/// How far (m) a follower in formation steps aside for a robot next to it while the formation
+/// waits ([`Recovery::give_way`]). Chosen with [`GIVE_WAY_RANGE`] on thirteen sweep seeds (200
+/// fields, two-follower and wedge, with and without noise): fields with a follower beyond 3 m
+/// 9 without giving way, 9 at 0.5 m, 11 at 0.8 m, 7 at 0.5 m with the range 0.3 m; on six
+/// seeds not used to choose it 7 without and 3 with, on three run only after it was chosen
+/// 2 and 1.
+const GIVE_WAY: f64 = 0.5;
+
+/// Another robot closer than d_s + the noise margin + this (m) has a follower in formation
+/// give way to it ([`Recovery::give_way`]); 0.15 m gave 9 fields beyond 3 m where 0.3 gave 7.
+const GIVE_WAY_RANGE: f64 = 0.3;
+
+/// The pace below which the formation counts as waiting ([`Recovery::give_way`]): σ* is 0.6
+/// at a largest follower error of about 1.7 m ([`crate::pacing::target_rate`]).
+const GIVE_WAY_BELOW: f64 = 0.6;
+
+/// A follower farther than this (m) from the point it aims at does not give way: it is the
+/// one held back, or on its way back.
+const GIVE_WAY_FROM: f64 = 1.0;
+
+/// How fast (m/s) the shift of the aimed point moves when giving way begins or ends.
+const GIVE_WAY_RATE: f64 = 1.0;
+
 /// The tracking-law gains matching the LQR gain at the leader's initial speed on a straight
 /// line ([`KanayamaGains::matching`]).
 fn matching_gains(scenario: &Scenario) -> KanayamaGains {
@@ -586,7 +613,42 @@ impl Recovery {
             route_radius: io.d_s + io.margin,
             heading: None,
             frame: None,
+            shift: Vector2::zeros(),
+            yield_radius: io.d_s + scenario.noise_margin() + GIVE_WAY_RANGE,
         }
+    }
+
+    /// The point this follower aims at: its tracked point `p` shifted by up to [`GIVE_WAY`]
+    /// away from the nearest other robot within `yield_radius`, while the formation waits
+    /// (`pace` below [`GIVE_WAY_BELOW`]) and this follower is within [`GIVE_WAY_FROM`] of the
+    /// point it aims at; the shift moves toward that (or back to zero) at [`GIVE_WAY_RATE`].
+    ///
+    /// The pacing slows the whole formation for a follower held back, and so the followers
+    /// that hold it: wedge + noise seed 8642 field 98, f6 stood 0.75 m behind f7, which kept
+    /// to its slot in the only way between two overlapping obstacles, for 8 s, while f6's slot
+    /// moved 5 m on; two-follower + noise seed 97531 field 21, f1 near its slot closed the gap
+    /// between itself and an obstacle that f2 had to take, for 5 s. A follower in formation
+    /// next to another robot while the formation waits is probably in its way, and stepping
+    /// half a metre aside opens the way. The deviation this costs is counted: the CSV's
+    /// `x_d, y_d` stay the tracked point, not the shifted one.
+    fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &[Vector2<f64>], t: f64) -> Vector2<f64> {
+        let from = own.xy();
+        let mut target = Vector2::zeros();
+        if pace < GIVE_WAY_BELOW && (from - p - self.shift).norm() < GIVE_WAY_FROM {
+            let near = others
+                .iter()
+                .map(|c| (c, (from - c).norm()))
+                .filter(|(_, d)| *d < self.yield_radius)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((c, d)) = near {
+                target = (from - c) / d.max(1e-9) * GIVE_WAY;
+            }
+        }
+        let step = GIVE_WAY_RATE * t;
+        let change = target - self.shift;
+        let n = change.norm();
+        self.shift += if n > step { change * (step / n) } else { change };
+        p + self.shift
     }
 
     /// The leader poses `l` (k, k+1, k+2) with their headings replaced by the formation
@@ -1093,9 +1155,18 @@ impl FollowerController {
             Some(rec) => rec.steady(reference, self.limits.omega_max),
             None => reference,
         };
-        let (u, gain_fallback) = track(&mut self.lqr, &own, &reference, t);
+        // While the formation waits, a follower in formation steps aside for a robot next to it
+        // (Recovery::give_way); `reference` stays what the CSV records.
+        let aimed = match &mut self.recovery {
+            Some(rec) => {
+                let w = rec.give_way(q[0], &own, leader.pace, others, t);
+                Reference { pose: Pose::new(w.x, w.y, reference.pose.z), input: reference.input }
+            }
+            None => reference,
+        };
+        let (u, gain_fallback) = track(&mut self.lqr, &own, &aimed, t);
         let u = match &mut self.recovery {
-            Some(rec) => rec.command(&own, &reference, u, others),
+            Some(rec) => rec.command(&own, &aimed, u, others),
             None => u,
         };
         let u = self.soft.limit(saturate(u, &self.limits), self.applied, &self.limits, t);
@@ -1307,6 +1378,50 @@ mod tests {
         let (ticks, fastest) = runaway(1.5);
         assert!(ticks < 2 + SoftStart::GRACE as usize + 20, "{ticks}");
         assert!(fastest <= SoftStart::WIDEST + 1e-9, "{fastest}");
+    }
+
+    #[test]
+    fn a_follower_in_formation_gives_way_only_while_the_formation_waits() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let slot = Vector2::new(2.0, 1.0);
+        let own = Pose::new(2.0, 1.0, 0.0);
+        // Another robot 0.75 m away on its left (inside d_s + 0.3 m = 0.9 m).
+        let other = [Vector2::new(2.0, 1.75)];
+        let run = |pace: f64, own: &Pose, others: &[Vector2<f64>], ticks: u32| {
+            let mut rec = Recovery::new(&s);
+            let mut last = slot;
+            let mut moved: f64 = 0.0;
+            for _ in 0..ticks {
+                let w = rec.give_way(slot, own, pace, others, t);
+                moved = moved.max((w - last).norm());
+                last = w;
+            }
+            (last - slot, moved)
+        };
+        // Formed (σ = 1), or waiting with nobody near: the slot itself, bit for bit.
+        assert_eq!(run(1.0, &own, &other, 200).0, Vector2::zeros());
+        assert_eq!(run(0.3, &own, &[Vector2::new(2.0, 2.0)], 200).0, Vector2::zeros());
+        // Waiting: after 1 s the aimed point is GIVE_WAY from the slot, straight away from
+        // the other robot, and it moved there at GIVE_WAY_RATE at most.
+        let (shift, moved) = run(0.3, &own, &other, 100);
+        assert!((shift - Vector2::new(0.0, -GIVE_WAY)).norm() < 1e-9, "{shift:?}");
+        assert!(moved <= GIVE_WAY_RATE * t + 1e-12, "{moved}");
+        // Halfway there it has moved 0.25 m (the rate bound, not a jump).
+        let (half, _) = run(0.3, &own, &other, 25);
+        assert!((half.norm() - 0.25).abs() < 1e-9, "{half:?}");
+        // The follower held back (2 m from its slot) does not give way.
+        let far = Pose::new(0.0, 1.0, 0.0);
+        assert_eq!(run(0.3, &far, &[Vector2::new(0.0, 1.75)], 200).0, Vector2::zeros());
+        // Once the formation stops waiting the shift goes back to zero.
+        let mut rec = Recovery::new(&s);
+        for _ in 0..100 {
+            rec.give_way(slot, &own, 0.3, &other, t);
+        }
+        for _ in 0..50 {
+            rec.give_way(slot, &own, 1.0, &other, t);
+        }
+        assert_eq!(rec.give_way(slot, &own, 1.0, &other, t), slot);
     }
 
     #[test]
