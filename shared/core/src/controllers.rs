@@ -563,7 +563,8 @@ const GIVE_WAY: f64 = 0.5;
 const GIVE_WAY_RANGE: f64 = 0.3;
 
 /// The pace below which the formation counts as waiting ([`Recovery::give_way`]): σ* is 0.6
-/// at a largest follower error of about 1.7 m ([`crate::pacing::target_rate`]).
+/// at a largest follower error of about 1.7 m ([`crate::pacing::target_rate`]). From 0.9 on
+/// nineteen seeds: 9 fields beyond 3 m against 10, but a field's RMS 1.32 m and 10 not back.
 const GIVE_WAY_BELOW: f64 = 0.6;
 
 /// A follower farther than this (m) from the point it aims at does not give way: it is the

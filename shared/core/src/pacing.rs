@@ -41,7 +41,7 @@ pub struct PacingParams {
     /// wedge in a turn moves faster than the leader), and 27 of 15200 fields (19 sweep seeds of
     /// 200 fields, two-follower and wedge, with and without noise) had a follower beyond 3 m,
     /// worst 5.75 m. At 0.15: 16, worst 4.19 m, lower on each of three groups of seeds (13
-    /// seeds 15 → 9, three more 5 → 3, three chosen after the change 7 → 4). The cost is
+    /// seeds 15 → 9, three more 5 → 3, three run only after it was chosen 7 → 4). The cost is
     /// time: a formation that waits longer is still among its obstacles later, and fields
     /// not back at the end of a 40 s run went from 3 to 9 (at most 2 of 200). At 0.1 the
     /// worst field's RMS rose past 1 m and 9 wedge fields with noise were not back.
