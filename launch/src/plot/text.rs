@@ -172,19 +172,30 @@ where
     pub(super) fn titled(&self, run: &RunData, what: &str) -> anyhow::Result<DrawingArea<DB, Shift>> {
         let (band, rest) = self.root.split_vertically(TITLE_H);
         let w = band.dim_in_pixel().0 as i32;
-        self.text(
-            &band,
-            &format!("{}: {what}", run.name),
-            (w / 2, 10),
-            Text::new(24.0).bold().at(HPos::Center, VPos::Top),
-        )?;
+        // A narrow figure (an eight-follower wedge's tall run) cut its title off at both sides.
+        let room = (w - 2 * TITLE_PAD).max(1) as f32;
+        let fit = |s: &str, t: Text| Text { size: fitted_size(t.size, self.measure(s, &t).0, room), ..t };
+        let title = format!("{}: {what}", run.name);
+        self.text(&band, &title, (w / 2, 10), fit(&title, Text::new(24.0).bold().at(HPos::Center, VPos::Top)))?;
         let mut sub = run.description.clone();
         if let Some(m) = &run.safety_mode {
             sub += &format!("   (safety mode: {m})");
         }
-        self.text(&band, &sub, (w / 2, 40), Text::new(15.0).color(GREY).at(HPos::Center, VPos::Top))?;
+        self.text(&band, &sub, (w / 2, 40), fit(&sub, Text::new(15.0).color(GREY).at(HPos::Center, VPos::Top)))?;
         Ok(rest)
     }
+}
+
+/// Space (px) kept clear of a title at either side of the figure.
+const TITLE_PAD: i32 = 8;
+
+/// The smallest size (px) a title shrinks to.
+const TITLE_MIN_PX: f32 = 9.0;
+
+/// The font size at which text `width` px wide at `size` fits in `room` px (text width scales
+/// with the size), never above `size` nor below [`TITLE_MIN_PX`].
+fn fitted_size(size: f32, width: f32, room: f32) -> f32 {
+    if width <= room || width <= 0.0 { size } else { (size * room / width).max(TITLE_MIN_PX.min(size)) }
 }
 
 pub(super) fn centred_note<DB: DrawingBackend>(
@@ -197,4 +208,25 @@ where
 {
     let (w, h) = area.dim_in_pixel();
     fig.text(area, s, (w as i32 / 2, h as i32 / 2), Text::new(20.0).color(GREY).at(HPos::Center, VPos::Center))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_title_wider_than_its_figure_shrinks_to_fit() {
+        assert_eq!(fitted_size(24.0, 500.0, 700.0), 24.0);
+        assert!((fitted_size(24.0, 900.0, 744.0) * 900.0 / 24.0 - 744.0).abs() < 1e-3);
+        assert_eq!(fitted_size(24.0, 10_000.0, 100.0), TITLE_MIN_PX);
+        // The text really fits at that size: its width is proportional to the size.
+        let fonts = fonts().unwrap_or_else(|e| panic!("{e}"));
+        let s = "branch-b1 (wedge of 8) field 0 (seed 777): trajectories in the x-y plane";
+        let width = |size: f32| {
+            let f = fonts.bold.as_scaled(PxScale::from(size));
+            s.chars().map(|c| f.h_advance(f.glyph_id(c))).sum::<f32>()
+        };
+        let size = fitted_size(24.0, width(24.0), 744.0);
+        assert!(size < 24.0 && width(size) <= 744.0 + 0.5, "{size} px: {} px", width(size));
+    }
 }
