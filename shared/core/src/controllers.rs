@@ -568,7 +568,8 @@ const GIVE_WAY_RANGE: f64 = 0.3;
 const GIVE_WAY_BELOW: f64 = 0.6;
 
 /// A follower farther than this (m) from the point it aims at does not give way: it is the
-/// one held back, or on its way back.
+/// one held back, or on its way back. 0.6 and 1.5 m gave 8 fields beyond 3 m on the thirteen
+/// seeds against 7.
 const GIVE_WAY_FROM: f64 = 1.0;
 
 /// How fast (m/s) the shift of the aimed point moves when giving way begins or ends.
