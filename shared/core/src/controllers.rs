@@ -620,6 +620,15 @@ impl Recovery {
         }
     }
 
+    /// Forgets what it carried from tick to tick (a follower that missed ticks): the tracked
+    /// point, the still point's heading, the formation frame and the shift of giving way.
+    fn forget(&mut self) {
+        self.guard.reset();
+        self.heading = None;
+        self.frame = None;
+        self.shift = Vector2::zeros();
+    }
+
     /// The point this follower aims at: its tracked point `p` shifted by up to [`GIVE_WAY`]
     /// away from the nearest other robot within `yield_radius`, while the formation waits
     /// (`pace` below [`GIVE_WAY_BELOW`]) and this follower is within [`GIVE_WAY_FROM`] of the
@@ -1006,9 +1015,7 @@ impl FollowerController {
         self.last_u = None;
         self.soft.arm();
         if let Some(r) = &mut self.recovery {
-            r.guard.reset();
-            r.heading = None;
-            r.frame = None;
+            r.forget();
         }
     }
 
@@ -1423,6 +1430,12 @@ mod tests {
         for _ in 0..50 {
             rec.give_way(slot, &own, 1.0, &other, t);
         }
+        assert_eq!(rec.give_way(slot, &own, 1.0, &other, t), slot);
+        // A follower that missed ticks starts again from its slot, not from a stale shift.
+        for _ in 0..100 {
+            rec.give_way(slot, &own, 0.3, &other, t);
+        }
+        rec.forget();
         assert_eq!(rec.give_way(slot, &own, 1.0, &other, t), slot);
     }
 
