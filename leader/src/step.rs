@@ -71,6 +71,7 @@ impl Step for Leader {
         self.others.extend(m.z[1..m.robots as usize].iter().map(|p| Vector2::new(p[0], p[1])));
         self.ctrl.set_applied(Command::new(m.applied[0][0], m.applied[0][1]));
         self.ctrl.set_braked(m.lost[0] != 0);
+        self.ctrl.set_tracked(m.tracked[1..m.robots as usize].iter().map(|p| Vector2::new(p[0], p[1])));
         let out = self.ctrl.step(k, &z, &self.readings, &self.others);
         self.out.publish(k, out)?;
         Ok(self.look_at(k + 1, now))

@@ -124,6 +124,7 @@ impl Loop {
             self.measurement.z[r] = [z.x, z.y, z.z];
             self.measurement.lost[r] = u8::from(self.lost[r]);
             self.measurement.applied[r] = [self.commands[r].x, self.commands[r].y];
+            self.measurement.tracked[r] = self.applied[r].desired;
             self.truth.s[r] = [s.x, s.y, s.z];
         }
         // The measurement first: whoever the scan (made from the truth) wakes finds the

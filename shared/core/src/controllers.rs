@@ -5,7 +5,7 @@ use crate::control::{Correction, gain_control};
 use crate::ekf::Ekf;
 use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
-use crate::pacing::{Pacing, PacingParams, feasible_rate, formation_error};
+use crate::pacing::{Pacing, PacingParams, feasible_rate, formation_error, held_error};
 use crate::reference::{Reference, follower_reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
 use crate::safe_slot::{Disc, SlotGuard};
@@ -134,6 +134,9 @@ pub struct LeaderController {
     soft: SoftStart,
     /// Whether the plant is braking the leader (the measurement's lost flag).
     braked: bool,
+    /// The point each follower tracked with the command applied up to this tick (its CSV
+    /// `x_d, y_d`), for the pacing's stop ([`crate::pacing::stop_factor`]); empty until known.
+    tracked: Vec<Vector2<f64>>,
     out: LeaderOutput,
 }
 
@@ -189,6 +192,7 @@ impl LeaderController {
             lost: vec![false; scenario.followers.len()],
             soft: SoftStart::default(),
             braked: false,
+            tracked: Vec::with_capacity(scenario.followers.len()),
             out: LeaderOutput {
                 msg: LeaderMsg {
                     tick: 0,
@@ -223,6 +227,14 @@ impl LeaderController {
         if let Some(l) = self.lost.get_mut(index) {
             *l = lost;
         }
+    }
+
+    /// The points the followers tracked with the commands the plant applied up to this tick
+    /// (each follower's `desired`, in order: the measurement's `tracked` rows 1..), for the
+    /// next [`Self::step`].
+    pub fn set_tracked(&mut self, tracked: impl IntoIterator<Item = Vector2<f64>>) {
+        self.tracked.clear();
+        self.tracked.extend(tracked.into_iter().take(self.lost.len()));
     }
 
     /// σ, the reference's progress rate in force (1 in `paper` mode).
@@ -288,6 +300,7 @@ impl LeaderController {
         let sigma = match &mut self.pacing {
             Some(p) => {
                 let e = formation_error(&est, self.ioaa.slots().iter().map(SlotState::slot), others, &self.lost);
+                let h = held_error(&self.tracked, others, &self.lost);
                 // The slots' inputs at the full rate, followers not lost (SPEC §1's reference).
                 let (u0, u1) = (plan.at(times.at(kappa)), plan.at(times.at(kappa + 1.0)));
                 let slots = self.ioaa.slots().iter().zip(&self.lost).filter(|(_, lost)| !**lost);
@@ -298,7 +311,7 @@ impl LeaderController {
                     FEASIBLE * lim.v_max,
                     FEASIBLE * lim.omega_max,
                 );
-                p.update(e, plan.v.at(times.at(kappa)), t, cap)
+                p.update(e, h, plan.v.at(times.at(kappa)), t, cap)
             }
             None => 1.0,
         };

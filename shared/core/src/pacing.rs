@@ -24,6 +24,13 @@
 //! above the noise and the normal tracking error, so a formed formation never slows: with no
 //! obstacle and followers on their slots, σ = 1 exactly and the run is the paper's. σ_min > 0:
 //! a follower that is stuck does not stop the mission.
+//!
+//! The formation stops for a follower about to be left behind: with h the largest distance of
+//! a follower (not lost) from the point it tracks (its slot moved out of the obstacles' discs,
+//! the `x_d, y_d` of its CSV rows, one tick old), σ* is multiplied by
+//! 1 − smoothstep((h − h₀)/(h₁ − h₀)), so the reference stands still from h₁ on. e (from the
+//! slots as IOAA lays them out) and h differ where a slot is moved out of a disc: slowing down
+//! for e and stopping only for h leaves a formation whose slot lies in an obstacle moving.
 
 use crate::model::Pose;
 use crate::reference::{Slot, slot_point};
@@ -48,11 +55,22 @@ pub struct PacingParams {
     pub min_rate: f64,
     /// Bound on the reference's acceleration from a change of σ (m/s²).
     pub a_max: f64,
+    /// h₀: a follower this far from the point it tracks starts to stop the reference (m).
+    pub stop_from: f64,
+    /// h₁: from this distance of a follower from the point it tracks on, the reference stands
+    /// still (m). At σ_min a follower held 3 m behind its slot by obstacles and the other
+    /// followers still saw its slot move away, and 11 of 17600 fields (22 sweep seeds of 200
+    /// fields, two-follower and wedge, with and without noise) had a follower beyond 3 m. With
+    /// the stop from 2.4 to 2.8 m: 4 (13 seeds 7 → 3, the other nine 4 → 1), fields not back
+    /// at the end 12 → 12. Stopping for the slots' error e instead (from 2.5 to 2.9 m) left
+    /// 41 of 10400 fields not back: e counts a slot moved out of an obstacle's disc as error,
+    /// and the formation stood still while the slot lay in the obstacle.
+    pub stop_at: f64,
 }
 
 impl Default for PacingParams {
     fn default() -> Self {
-        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.15, a_max: 2.0 }
+        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.15, a_max: 2.0, stop_from: 2.4, stop_at: 2.8 }
     }
 }
 
@@ -66,6 +84,24 @@ pub fn target_rate(p: &PacingParams, e: f64) -> f64 {
     }
     let smooth = crate::tracking::smoothstep((e - p.dead_zone) / (p.full - p.dead_zone));
     1.0 - (1.0 - p.min_rate) * smooth
+}
+
+/// How much of σ* is left for a follower `h` from the point it tracks: 1 up to h₀, 0 from h₁
+/// on, smooth in between.
+pub fn stop_factor(p: &PacingParams, h: f64) -> f64 {
+    1.0 - crate::tracking::smoothstep((h - p.stop_from) / (p.stop_at - p.stop_from))
+}
+
+/// The largest distance of a follower (not marked `lost`) at `positions[i]` from the point
+/// `tracked[i]` it tracks; 0 with no tracked points.
+pub fn held_error(tracked: &[Vector2<f64>], positions: &[Vector2<f64>], lost: &[bool]) -> f64 {
+    tracked
+        .iter()
+        .zip(positions)
+        .enumerate()
+        .filter(|(i, _)| !lost.get(*i).copied().unwrap_or(false))
+        .map(|(_, (d, p))| (p - d).norm())
+        .fold(0.0, f64::max)
 }
 
 /// The largest distance of a follower from its slot, over the followers not marked `lost`:
@@ -122,19 +158,19 @@ impl Pacing {
         self.rate
     }
 
-    /// Moves σ toward σ*(e) by at most a_max·T/|v_r| (|v_r| the profile's speed, at least
-    /// 0.1 m/s), and returns it. Pacing engages only once the formation has formed (e ≤ e₀
-    /// at some tick): the start-up transient from the initial poses is the paper's. (Catching
-    /// up the lost time afterwards, σ up to 1.5 while formed, was tried: more fields not
-    /// re-formed at the end, 18 against 14 of 200.)
+    /// Moves σ toward σ*(e) · [`stop_factor`]`(h)` by at most a_max·T/|v_r| (|v_r| the
+    /// profile's speed, at least 0.1 m/s), and returns it. Pacing engages only once the
+    /// formation has formed (e ≤ e₀ at some tick): the start-up transient from the initial
+    /// poses is the paper's. (Catching up the lost time afterwards, σ up to 1.5 while formed,
+    /// was tried: more fields not re-formed at the end, 18 against 14 of 200.)
     ///
     /// `cap` is the largest rate at which every slot is feasible ([`feasible_rate`]): σ never
     /// exceeds it (it falls to it at once, and rises from it within the acceleration bound),
     /// engaged or not. With `cap` ≥ 1 this is the formation feedback alone.
-    pub fn update(&mut self, e: f64, speed: f64, period: f64, cap: f64) -> f64 {
+    pub fn update(&mut self, e: f64, h: f64, speed: f64, period: f64, cap: f64) -> f64 {
         let step = self.params.a_max * period / speed.abs().max(0.1);
         let target = if self.engaged {
-            target_rate(&self.params, e)
+            target_rate(&self.params, e) * stop_factor(&self.params, h)
         } else {
             self.engaged = e <= self.params.dead_zone;
             1.0
@@ -171,19 +207,59 @@ mod tests {
         let mut pace = Pacing::new(PacingParams::default());
         let (v, t) = (1.0, 0.01);
         // Not engaged before the formation has formed.
-        assert_eq!(pace.update(5.0, v, t, 1.0), 1.0);
-        pace.update(0.0, v, t, 1.0);
+        assert_eq!(pace.update(5.0, 0.0, v, t, 1.0), 1.0);
+        pace.update(0.0, 0.0, v, t, 1.0);
         let mut last = pace.rate();
         for _ in 0..200 {
-            let r = pace.update(5.0, v, t, 1.0);
+            let r = pace.update(5.0, 0.0, v, t, 1.0);
             assert!((last - r) * v / t <= 2.0 + 1e-9);
             last = r;
         }
         assert!((pace.rate() - PacingParams::default().min_rate).abs() < 1e-12);
         for _ in 0..200 {
-            pace.update(0.0, v, t, 1.0);
+            pace.update(0.0, 0.0, v, t, 1.0);
         }
         assert_eq!(pace.rate(), 1.0);
+    }
+
+    #[test]
+    fn a_follower_far_from_its_tracked_point_stops_the_reference() {
+        let p = PacingParams::default();
+        assert_eq!(stop_factor(&p, 0.0), 1.0);
+        assert_eq!(stop_factor(&p, p.stop_from), 1.0);
+        assert_eq!(stop_factor(&p, p.stop_at), 0.0);
+        assert_eq!(stop_factor(&p, 10.0), 0.0);
+        let mid = stop_factor(&p, 0.5 * (p.stop_from + p.stop_at));
+        assert!((mid - 0.5).abs() < 1e-12, "{mid}");
+        let (v, t) = (1.0, 0.01);
+        let mut pace = Pacing::new(p);
+        pace.update(0.0, 0.0, v, t, 1.0);
+        // e = 2 m slows the reference to σ*(2) > σ_min; h = 2.8 m stops it, within the
+        // acceleration bound.
+        let mut last = pace.rate();
+        for _ in 0..200 {
+            let r = pace.update(2.0, p.stop_at, v, t, 1.0);
+            assert!(r <= last && (last - r) * v / t <= p.a_max + 1e-9);
+            last = r;
+        }
+        assert_eq!(pace.rate(), 0.0);
+        // Back within h₀: σ*(e) again.
+        for _ in 0..200 {
+            pace.update(2.0, p.stop_from, v, t, 1.0);
+        }
+        assert!((pace.rate() - target_rate(&p, 2.0)).abs() < 1e-12);
+        // Before the formation has formed nothing stops it.
+        let mut fresh = Pacing::new(p);
+        assert_eq!(fresh.update(5.0, 5.0, v, t, 1.0), 1.0);
+    }
+
+    #[test]
+    fn the_held_error_is_the_worst_follower_not_lost_from_its_tracked_point() {
+        let tracked = [Vector2::new(0.0, 0.0), Vector2::new(5.0, 0.0)];
+        let pos = [Vector2::new(0.0, 1.0), Vector2::new(5.0, 3.0)];
+        assert!((held_error(&tracked, &pos, &[false, false]) - 3.0).abs() < 1e-12);
+        assert!((held_error(&tracked, &pos, &[false, true]) - 1.0).abs() < 1e-12);
+        assert_eq!(held_error(&[], &pos, &[false, false]), 0.0);
     }
 
     #[test]
@@ -201,11 +277,11 @@ mod tests {
         let (v, t) = (1.0, 0.01);
         let mut pace = Pacing::new(PacingParams::default());
         // Not engaged (the formation has not formed): the cap still binds.
-        assert_eq!(pace.update(5.0, v, t, 0.6), 0.6);
-        assert_eq!(pace.update(5.0, v, t, 0.4), 0.4);
+        assert_eq!(pace.update(5.0, 0.0, v, t, 0.6), 0.6);
+        assert_eq!(pace.update(5.0, 0.0, v, t, 0.4), 0.4);
         let mut last = pace.rate();
         for _ in 0..100 {
-            let r = pace.update(5.0, v, t, 1.0);
+            let r = pace.update(5.0, 0.0, v, t, 1.0);
             assert!(r >= last && (r - last) * v / t <= 2.0 + 1e-9);
             last = r;
         }

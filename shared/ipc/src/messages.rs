@@ -88,6 +88,9 @@ pub struct Measurement {
     /// The command the plant actually applied from k−1 to k per robot (held or braked ones
     /// included), for the observers' time update.
     pub applied: [[f64; 2]; MAX_ROBOTS],
+    /// The point each robot tracked with that command ([`CommandWire::desired`]), for the
+    /// leader's pacing (`formation_core::pacing::stop_factor`).
+    pub tracked: [[f64; 2]; MAX_ROBOTS],
 }
 
 /// plant → sensor: the true states s_k.
@@ -362,6 +365,7 @@ impl Measurement {
         z: [[0.0; 3]; MAX_ROBOTS],
         lost: [0; MAX_ROBOTS],
         applied: [[0.0; 2]; MAX_ROBOTS],
+        tracked: [[0.0; 2]; MAX_ROBOTS],
     };
 }
 

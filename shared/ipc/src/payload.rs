@@ -279,12 +279,14 @@ impl Row<Scan> for ScanEntry {
 /// One robot's measurement on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.MeasurementEntry")]
+#[type_name("formation.v2.MeasurementEntry")]
 pub struct MeasurementEntry {
     /// [`Measurement::z`] of the robot.
     pub z: [f64; 3],
     /// [`Measurement::applied`] of the robot.
     pub applied: [f64; 2],
+    /// [`Measurement::tracked`] of the robot.
+    pub tracked: [f64; 2],
     /// [`Measurement::lost`] of the robot.
     pub lost: u8,
     /// Reserved.
@@ -293,11 +295,11 @@ pub struct MeasurementEntry {
 
 impl Row<Measurement> for MeasurementEntry {
     fn of(m: &Measurement, i: usize) -> Self {
-        Self { z: m.z[i], applied: m.applied[i], lost: m.lost[i], reserved: [0; 7] }
+        Self { z: m.z[i], applied: m.applied[i], tracked: m.tracked[i], lost: m.lost[i], reserved: [0; 7] }
     }
 
     fn set(&self, into: &mut Measurement, i: usize) {
-        (into.z[i], into.applied[i], into.lost[i]) = (self.z, self.applied, self.lost);
+        (into.z[i], into.applied[i], into.tracked[i], into.lost[i]) = (self.z, self.applied, self.tracked, self.lost);
     }
 }
 
@@ -349,15 +351,16 @@ mod tests {
 
             let mut m = Measurement::ZERO;
             (m.tick, m.robots) = (9, 2);
-            (m.z[1], m.lost[1], m.applied[1], m.z[2]) = ([1.0, 2.0, 3.0], 1, [0.5, 0.1], [5.0; 3]);
+            (m.z[1], m.lost[1], m.applied[1], m.tracked[1], m.z[2]) =
+                ([1.0, 2.0, 3.0], 1, [0.5, 0.1], [4.0, -1.5], [5.0; 3]);
             let out = Outlet::<Measurement>::open(&n, &Topic::Measurement, sizing).unwrap_or_else(|e| panic!("{e}"));
             let reader = Reader::<Measurement>::open(&n, &Topic::Measurement, sizing).unwrap_or_else(|e| panic!("{e}"));
             out.send(&m).unwrap_or_else(|e| panic!("{e}"));
             let mut into = Box::new(Measurement::ZERO);
             assert!(reader.latest(&mut into).unwrap_or_else(|e| panic!("{e}")));
             assert_eq!(
-                (into.tick, into.robots, into.z[1], into.lost[1], into.applied[1], into.z[2]),
-                (9, 2, [1.0, 2.0, 3.0], 1, [0.5, 0.1], [0.0; 3])
+                (into.tick, into.robots, into.z[1], into.lost[1], into.applied[1], into.tracked[1], into.z[2]),
+                (9, 2, [1.0, 2.0, 3.0], 1, [0.5, 0.1], [4.0, -1.5], [0.0; 3])
             );
 
             let mut r = Record::ZERO;

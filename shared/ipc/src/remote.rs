@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 /// "FMZ1".
 pub const MAGIC: u32 = 0x464d_5a31;
 /// Bumped whenever a [`Body`] changes.
-pub const WIRE_VERSION: u16 = 2;
+pub const WIRE_VERSION: u16 = 3;
 /// Largest sample accepted (a full 129-robot scan with 32 readings each is ~130 kB).
 pub const MAX_WIRE_BYTES: usize = 256 * 1024;
 
@@ -48,6 +48,8 @@ pub enum Body {
         lost: Vec<u8>,
         /// Applied command per robot.
         applied: Vec<[f64; 2]>,
+        /// Tracked point per robot.
+        tracked: Vec<[f64; 2]>,
     },
     /// sensor → robots: per robot, its readings.
     Scan {
@@ -206,11 +208,12 @@ impl Remote for Measurement {
             z: self.z[..n].to_vec(),
             lost: self.lost[..n].to_vec(),
             applied: self.applied[..n].to_vec(),
+            tracked: self.tracked[..n].to_vec(),
         }
     }
     fn from_body(body: &Body, m: &mut Self) -> bool {
-        let Body::Measurement { tick, z, lost, applied } = body else { return false };
-        if !fits(z, MAX_ROBOTS) || lost.len() != z.len() || applied.len() != z.len() {
+        let Body::Measurement { tick, z, lost, applied, tracked } = body else { return false };
+        if !fits(z, MAX_ROBOTS) || lost.len() != z.len() || applied.len() != z.len() || tracked.len() != z.len() {
             return false;
         }
         *m = Measurement::ZERO;
@@ -219,6 +222,7 @@ impl Remote for Measurement {
         m.z[..z.len()].copy_from_slice(z);
         m.lost[..z.len()].copy_from_slice(lost);
         m.applied[..z.len()].copy_from_slice(applied);
+        m.tracked[..z.len()].copy_from_slice(tracked);
         true
     }
 }
@@ -410,6 +414,7 @@ mod tests {
         for r in 0..3 {
             m.z[r] = [r as f64, -(r as f64), 0.5];
             m.applied[r] = [1.0, 0.1 * r as f64];
+            m.tracked[r] = [2.0 * r as f64, 0.25];
         }
         m.lost[2] = 1;
         m
@@ -505,6 +510,7 @@ mod tests {
                 z: vec![[0.0; 3]; MAX_ROBOTS + 1],
                 lost: vec![0; MAX_ROBOTS + 1],
                 applied: vec![[0.0; 2]; MAX_ROBOTS + 1],
+                tracked: vec![[0.0; 2]; MAX_ROBOTS + 1],
             },
         };
         other.clear();
