@@ -1354,6 +1354,41 @@ mod tests {
     }
 
     #[test]
+    fn the_reference_stops_for_a_follower_far_from_the_point_it_tracks() {
+        // Both followers on their slots as IOAA lays them out, so the slots' error is 0; from
+        // 5 s on f2 reports tracking a point 3 m from where it is (a slot moved out of an
+        // obstacle's disc, the follower held behind the obstacle).
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let run = |lost: bool| {
+            let mut ctrl = LeaderController::new(&s);
+            ctrl.set_lost(1, lost);
+            let mut pose = s.leader_initial();
+            let mut refs = Vec::new();
+            for k in 0..1000 {
+                let others: Vec<Vector2<f64>> =
+                    ctrl.ioaa().slots().iter().map(|sl| slot_point(&pose, &sl.slot())).collect();
+                let mut tracked = others.clone();
+                if k >= 500 {
+                    tracked[1] += Vector2::new(0.0, 3.0);
+                }
+                ctrl.set_tracked(tracked);
+                let out = ctrl.step(k, &pose, &[], &others);
+                refs.push(out.reference);
+                pose = step(&pose, &out.msg.u, s.period);
+            }
+            (ctrl.pace(), refs)
+        };
+        let (pace, refs) = run(false);
+        assert_eq!(pace, 0.0);
+        // Within the acceleration bound it stands still: the last second's reference moves
+        // by less than a millimetre.
+        let moved = (refs[999] - refs[899]).norm();
+        assert!(moved < 1e-3, "{moved} m");
+        // A lost follower does not stop it.
+        assert_eq!(run(true).0, 1.0);
+    }
+
+    #[test]
     fn a_soft_start_ramps_within_the_limits_then_lets_go() {
         let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
         let (lim, t) = (s.limits, s.period);
