@@ -61,8 +61,8 @@ pub struct PacingParams {
     /// still (m). At σ_min a follower held 3 m behind its slot by obstacles and the other
     /// followers still saw its slot move away, and 11 of 17600 fields (22 sweep seeds of 200
     /// fields, two-follower and wedge, with and without noise) had a follower beyond 3 m. With
-    /// the stop from 2.4 to 2.8 m: 4 (13 seeds 7 → 3, the other nine 4 → 1), fields not back
-    /// at the end 12 → 12. Stopping for the slots' error e instead (from 2.5 to 2.9 m) left
+    /// the stop from 2.4 to 2.8 m: 4 (13 seeds 7 → 3, the other nine 4 → 1; five seeds run
+    /// only after the choice 6 → 4), fields not back at the end unchanged (12 and 4). Stopping for the slots' error e instead (from 2.5 to 2.9 m) left
     /// 41 of 10400 fields not back: e counts a slot moved out of an obstacle's disc as error,
     /// and the formation stood still while the slot lay in the obstacle.
     pub stop_at: f64,
