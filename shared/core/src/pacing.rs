@@ -62,9 +62,11 @@ pub struct PacingParams {
     /// followers still saw its slot move away, and 11 of 17600 fields (22 sweep seeds of 200
     /// fields, two-follower and wedge, with and without noise) had a follower beyond 3 m. With
     /// the stop from 2.4 to 2.8 m: 4 (13 seeds 7 → 3, the other nine 4 → 1; five seeds run
-    /// only after the choice 6 → 4), fields not back at the end unchanged (12 and 4). Stopping for the slots' error e instead (from 2.5 to 2.9 m) left
-    /// 41 of 10400 fields not back: e counts a slot moved out of an obstacle's disc as error,
-    /// and the formation stood still while the slot lay in the obstacle.
+    /// only after the choice 6 → 4), fields not back at the end unchanged (12 and 4).
+    /// Stopping for the slots' error e instead (from 2.5 to 2.9 m) left 41 of 10400 fields not
+    /// back: e counts a slot moved out of an obstacle's disc as error, and the formation stood
+    /// still while the slot lay in the obstacle. From 2.1 to 2.5 m: the worst field's RMS
+    /// 1.01 m.
     pub stop_at: f64,
 }
 
