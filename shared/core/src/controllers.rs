@@ -300,7 +300,7 @@ impl LeaderController {
         let sigma = match &mut self.pacing {
             Some(p) => {
                 let e = formation_error(&est, self.ioaa.slots().iter().map(SlotState::slot), others, &self.lost);
-                let h = held_error(&self.tracked, others, &self.lost);
+                let h = held_error(self.tracked.iter().copied(), others, &self.lost);
                 // The slots' inputs at the full rate, followers not lost (SPEC §1's reference).
                 let (u0, u1) = (plan.at(times.at(kappa)), plan.at(times.at(kappa + 1.0)));
                 let slots = self.ioaa.slots().iter().zip(&self.lost).filter(|(_, lost)| !**lost);

@@ -94,11 +94,11 @@ pub fn stop_factor(p: &PacingParams, h: f64) -> f64 {
     1.0 - crate::tracking::smoothstep((h - p.stop_from) / (p.stop_at - p.stop_from))
 }
 
-/// The largest distance of a follower (not marked `lost`) at `positions[i]` from the point
-/// `tracked[i]` it tracks; 0 with no tracked points.
-pub fn held_error(tracked: &[Vector2<f64>], positions: &[Vector2<f64>], lost: &[bool]) -> f64 {
+/// The largest distance of a follower (not marked `lost`) at `positions[i]` from the i-th of
+/// the points it tracks, `tracked`; 0 with no tracked points.
+pub fn held_error(tracked: impl IntoIterator<Item = Vector2<f64>>, positions: &[Vector2<f64>], lost: &[bool]) -> f64 {
     tracked
-        .iter()
+        .into_iter()
         .zip(positions)
         .enumerate()
         .filter(|(i, _)| !lost.get(*i).copied().unwrap_or(false))
@@ -114,13 +114,7 @@ pub fn formation_error(
     positions: &[Vector2<f64>],
     lost: &[bool],
 ) -> f64 {
-    slots
-        .into_iter()
-        .zip(positions)
-        .enumerate()
-        .filter(|(i, _)| !lost.get(*i).copied().unwrap_or(false))
-        .map(|(_, (s, p))| (p - slot_point(leader, &s)).norm())
-        .fold(0.0, f64::max)
+    held_error(slots.into_iter().map(|s| slot_point(leader, &s)), positions, lost)
 }
 
 /// The largest progress rate at which the reference and every slot stay feasible: σ_f =
@@ -259,9 +253,9 @@ mod tests {
     fn the_held_error_is_the_worst_follower_not_lost_from_its_tracked_point() {
         let tracked = [Vector2::new(0.0, 0.0), Vector2::new(5.0, 0.0)];
         let pos = [Vector2::new(0.0, 1.0), Vector2::new(5.0, 3.0)];
-        assert!((held_error(&tracked, &pos, &[false, false]) - 3.0).abs() < 1e-12);
-        assert!((held_error(&tracked, &pos, &[false, true]) - 1.0).abs() < 1e-12);
-        assert_eq!(held_error(&[], &pos, &[false, false]), 0.0);
+        assert!((held_error(tracked, &pos, &[false, false]) - 3.0).abs() < 1e-12);
+        assert!((held_error(tracked, &pos, &[false, true]) - 1.0).abs() < 1e-12);
+        assert_eq!(held_error(std::iter::empty(), &pos, &[false, false]), 0.0);
     }
 
     #[test]
