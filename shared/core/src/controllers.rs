@@ -774,7 +774,8 @@ impl Recovery {
                 .map(|r| Disc { centre: crate::sensor::world_position(own, &r.rel), radius: self.obstacle_radius }),
         );
 
-        self.guard.guard(p, &self.discs, self.speed, t)
+        let speed = crate::safe_slot::chase_speed(&p, t, self.speed);
+        self.guard.guard(p, &self.discs, speed, t)
     }
 }
 

@@ -41,6 +41,35 @@ pub struct SlotGuard {
     router: Router,
 }
 
+/// How many times its slot's speed the tracked point may move at while it differs from the
+/// slot ([`chase_speed`]). A slot that crosses a disc of radius R straight through its centre
+/// covers 2R while the tracked point goes πR round the circle, π/2 times as far; at twice the
+/// slot's speed the point keeps up with it.
+pub const CHASE_GAIN: f64 = 2.0;
+
+/// The speed (m/s) the tracked point may move at, on top of [`CHASE_GAIN`] times its slot's,
+/// while it differs from the slot ([`chase_speed`]): what it closes a lag behind a slot that
+/// stands still with.
+pub const CHASE_FLOOR: f64 = 1.0;
+
+/// The speed (m/s) the tracked point may move at for the slot points `p` of ticks k, k+1, k+2
+/// (period `t`): [`CHASE_GAIN`] times the slot's speed plus [`CHASE_FLOOR`], at most `v_max`.
+///
+/// At `v_max` whatever the slot did, a slot that stood still, or crept at the formation's
+/// waiting pace, near the centre of a disc had its tracked point run round the disc at 5 m/s
+/// to the side away from its follower: with the formation coming to a stop for a follower
+/// boxed in beside an obstacle, a slot 4.7 m behind the leader crept past the centre of a
+/// disc, and its tracked point went 2.5 m round to the far side in 0.8 s, 3.2 m from the
+/// follower (wedge sweep seed 2658, field 190). Bound by the slot's speed, the point moves
+/// about as fast as what it stands for. On 30 sweep seeds (200 fields each, two-follower and
+/// wedge, with and without noise; README, "The tracked point moves as fast as its slot")
+/// fields with a follower beyond 3 m went from 10 to 4 and the formation RMS mean fell in 118
+/// of the 120 sweeps.
+pub fn chase_speed(p: &[Vector2<f64>; 3], t: f64, v_max: f64) -> f64 {
+    let slot = (p[1] - p[0]).norm().max((p[2] - p[1]).norm()) / t;
+    (CHASE_GAIN * slot + CHASE_FLOOR).min(v_max)
+}
+
 /// Projection passes over the discs (overlapping discs need several).
 const PASSES: usize = 12;
 
@@ -233,6 +262,38 @@ mod tests {
         // into the corner where the discs meet, stood there 2 s and jumped 3 m.
         let d = [disc(-0.465, 0.0, 0.9), disc(0.465, 0.0, 0.9)];
         assert_goes_round_without_jumping(&d, Vector2::new(1e-6, -2.0), Vector2::new(0.0, 1.0));
+    }
+
+    #[test]
+    fn the_tracked_point_moves_at_a_multiple_of_its_slots_speed() {
+        let t = 0.01;
+        let at = |v: f64| [Vector2::new(0.0, 0.0), Vector2::new(v * t, 0.0), Vector2::new(2.0 * v * t, 0.0)];
+        assert!((chase_speed(&at(0.0), t, 5.0) - CHASE_FLOOR).abs() < 1e-12);
+        assert!((chase_speed(&at(1.0), t, 5.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
+        assert_eq!(chase_speed(&at(4.0), t, 5.0), 5.0);
+        // Speeding up between k+1 and k+2 counts.
+        let p = [Vector2::new(0.0, 0.0), Vector2::new(0.0, 0.0), Vector2::new(0.01, 0.0)];
+        assert!((chase_speed(&p, t, 5.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_slot_standing_at_a_centre_does_not_send_its_point_round() {
+        // The slot stands just past the centre of a disc from the point's side (seed 2658,
+        // field 190): the point goes round toward its projection at the chase speed only.
+        let mut g = SlotGuard::new();
+        let d = [disc(0.0, 0.0, 0.9)];
+        let t = 0.01;
+        let first = g.guard([Vector2::new(0.0, -0.05); 3], &d, 5.0, t)[0];
+        assert!((first - Vector2::new(0.0, -0.9)).norm() < 1e-9);
+        let slot = [Vector2::new(0.0, 0.01); 3];
+        let mut last = first;
+        for _ in 0..50 {
+            let q = g.guard(slot, &d, chase_speed(&slot, t, 5.0), t)[0];
+            assert!((q - last).norm() <= CHASE_FLOOR * t + 1e-9, "{last:?} -> {q:?}");
+            last = q;
+        }
+        // Half a second at the floor: half a metre along the circle, still on the near half.
+        assert!(last.y < 0.0, "{last:?}");
     }
 
     #[test]
