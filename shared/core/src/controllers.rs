@@ -490,7 +490,8 @@ struct Recovery {
     guard: SlotGuard,
     discs: Vec<Disc>,
     obstacle_radius: f64,
-    speed: f64,
+    /// `[limits] v_max`: the most the tracked point moves at ([`crate::safe_slot::chase_speed`]).
+    v_max: f64,
     way: WayRound,
     /// The obstacles' discs (radius `route_radius`) and the other robots' (radius
     /// `robot_radius`) for the route.
@@ -621,7 +622,7 @@ impl Recovery {
             guard: SlotGuard::new(),
             discs: Vec::new(),
             obstacle_radius: io.d_r + io.d_s + io.margin,
-            speed: scenario.limits.v_max,
+            v_max: scenario.limits.v_max,
             way: WayRound::new(ROUTE_FROM),
             route_discs: Vec::new(),
             robot_radius: io.d_s + io.margin + scenario.noise_margin(),
@@ -774,7 +775,7 @@ impl Recovery {
                 .map(|r| Disc { centre: crate::sensor::world_position(own, &r.rel), radius: self.obstacle_radius }),
         );
 
-        let speed = crate::safe_slot::chase_speed(&p, t, self.speed);
+        let speed = crate::safe_slot::chase_speed(&p, t, self.v_max);
         self.guard.guard(p, &self.discs, speed, t)
     }
 }
