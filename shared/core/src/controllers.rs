@@ -527,6 +527,20 @@ struct Recovery {
 /// (not back 2 to 0); the RMS after 5 s fell on every one of them. 0.5 and 2 m/s did no better.
 const FRAME_SWING: f64 = 1.0;
 
+/// The leader's pace σ below which [`FRAME_SWING`] shrinks in proportion to σ
+/// ([`Recovery::frame`]). The pacing stops the formation for a follower held back behind an
+/// obstacle ([`crate::pacing`]), but the leader, stopped at its reference, still turned on the
+/// spot toward the reference's heading at the 0.5 rad/s its hold lets it
+/// ([`turn_within_plan`]), and the frame swung the held follower's slot away at up to
+/// [`FRAME_SWING`]: in 5 of the 7 fields with a follower beyond 3 m on 38 sweep seeds (200
+/// fields each, two-follower and wedge, with and without noise: 30 seeds of stop 30 and 8
+/// fresh ones) the tracked point moved 1.3-2.2 m away with the leader standing still and
+/// turning. With the swing shrinking below σ = 0.3, fields beyond 3 m went from 7 to 2 and
+/// sweeps missing some target of issue 12 from 9 to 3 of 152 (README, "The frame stands still
+/// while the formation does"). Below 0.15 (σ_min): 3 beyond 3 m and 6 sweeps missing a
+/// target; below 0.6: 3 and 5, and fields not back at the end 26 → 43 (at most 2 of 200).
+const FRAME_PACE: f64 = 0.3;
+
 /// How fast (1/s) the formation frame closes its lag behind the leader's heading
 /// ([`Recovery::frame`]). Closed at the bound's rate instead (a pure rate limit), the slot's
 /// speed dropped by [`FRAME_SWING`] in one tick when the lag closed, and the follower braked
@@ -682,10 +696,14 @@ impl Recovery {
     /// [`FRAME_SWING`] / `l_slot` rad/s: the slot point `l_slot` from the leader never swings
     /// sideways much faster than the plan's own turn carries it, and its speed changes without
     /// a jump when the lag closes. Until the bound first binds ψ = θ exactly; after it the
-    /// lag closes within a few seconds (to within 10⁻⁹ rad, then exactly). `elapsed`: ticks
-    /// since the last call (more than one after missed ticks).
-    fn frame(&mut self, l: [Pose; 3], omega_plan: f64, l_slot: f64, t: f64, elapsed: u64) -> [Pose; 3] {
-        let cap = omega_plan.abs() + FRAME_SWING / l_slot.max(1e-3);
+    /// lag closes within a few seconds (to within 10⁻⁹ rad, then exactly). Below the pace
+    /// [`FRAME_PACE`] the swing bound shrinks with the leader's pace σ (`pace`), to none at
+    /// σ = 0: a formation paced to a stop keeps its frame (`omega_plan`, the plan's σ-scaled
+    /// turn, is 0 then too). `elapsed`: ticks since the last call (more than one after missed
+    /// ticks).
+    fn frame(&mut self, l: [Pose; 3], omega_plan: f64, l_slot: f64, pace: f64, t: f64, elapsed: u64) -> [Pose; 3] {
+        let still = (pace / FRAME_PACE).clamp(0.0, 1.0);
+        let cap = omega_plan.abs() + FRAME_SWING * still / l_slot.max(1e-3);
         // From ψ with its lag, θ having turned by `dtheta` over `dt` since.
         let turn = |psi: f64, lag: f64, dtheta: f64, dt: f64, theta: f64| {
             let rate = (dtheta / dt + FRAME_GAIN * lag).clamp(-cap, cap);
@@ -1166,7 +1184,7 @@ impl FollowerController {
         let elapsed = std::mem::replace(&mut self.plan_age, 1);
         let l2 = step(&l1, &next, t);
         let [l0, l1, l2] = match &mut self.recovery {
-            Some(rec) => rec.frame([l0, l1, l2], leader.u_next.y, s0.slot().l, t, elapsed),
+            Some(rec) => rec.frame([l0, l1, l2], leader.u_next.y, s0.slot().l, leader.pace, t, elapsed),
             None => [l0, l1, l2],
         };
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
@@ -1603,7 +1621,7 @@ mod tests {
         let mut theta = 0.3;
         for _ in 0..200 {
             let l = at(theta, 0.3);
-            assert_eq!(rec.frame(l, omega_plan, l_slot, t, 1).map(|p| p.z), l.map(|p| p.z));
+            assert_eq!(rec.frame(l, omega_plan, l_slot, 1.0, t, 1).map(|p| p.z), l.map(|p| p.z));
             theta += 0.3 * t;
         }
         // It swings 1.2 rad in a tick and then holds: ψ turns at most at the bound, its rate
@@ -1611,12 +1629,42 @@ mod tests {
         theta += 1.2;
         let (mut psi, mut rate) = (theta - 1.2, 0.0_f64);
         for k in 0..600 {
-            let next = rec.frame(at(theta, 0.0), omega_plan, l_slot, t, 1)[0].z;
+            let next = rec.frame(at(theta, 0.0), omega_plan, l_slot, 1.0, t, 1)[0].z;
             let r = (next - psi) / t;
             assert!(r.abs() <= cap + 1e-9, "tick {k}: {r} rad/s against {cap}");
             assert!(k < 2 || (r - rate).abs() <= FRAME_GAIN * cap * t + 1e-9, "tick {k}: {rate} -> {r} rad/s");
             (psi, rate) = (next, r);
         }
         assert!((psi - theta).abs() < 1e-3, "{psi} against {theta}");
+    }
+
+    #[test]
+    fn the_formation_frame_stands_still_while_the_formation_does() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let l_slot = 3.0;
+        // The leader stands at its stopped reference and turns on the spot at 0.5 rad/s.
+        let at = |theta: f64| [0, 1, 2].map(|j| Pose::new(1.0, 2.0, theta + 0.5 * f64::from(j) * t));
+        let run = |pace: f64| {
+            let mut rec = Recovery::new(&s);
+            let start = rec.frame(at(0.0), 0.0, l_slot, 1.0, t, 1)[0].z;
+            let mut theta = 0.0;
+            let mut psi = start;
+            for _ in 0..100 {
+                theta += 0.5 * t;
+                psi = rec.frame(at(theta), 0.0, l_slot, pace, t, 1)[0].z;
+            }
+            (psi - start, theta)
+        };
+        // Stopped (σ = 0): the frame does not turn at all; the leader has turned 0.5 rad.
+        assert_eq!(run(0.0).0, 0.0);
+        // At half of FRAME_PACE it turns at half the swing bound; from FRAME_PACE on at the
+        // whole bound (FRAME_SWING / l = 0.33 rad/s against the leader's 0.5).
+        let bound = FRAME_SWING / l_slot;
+        let (half, _) = run(0.5 * FRAME_PACE);
+        assert!((half - 0.5 * bound).abs() < 0.02 * bound, "{half} rad in 1 s against {}", 0.5 * bound);
+        let (full, theta) = run(FRAME_PACE);
+        assert!((full - bound).abs() < 0.02 * bound && full < theta, "{full} rad in 1 s against {bound}");
+        assert_eq!(run(1.0).0, full);
     }
 }
