@@ -536,9 +536,10 @@ const FRAME_SWING: f64 = 1.0;
 /// fields each, two-follower and wedge, with and without noise: 30 seeds of stop 30 and 8
 /// fresh ones) the tracked point moved 1.3-2.2 m away with the leader standing still and
 /// turning. With the swing shrinking below σ = 0.3, fields beyond 3 m went from 7 to 2 and
-/// sweeps missing some target of issue 12 from 9 to 3 of 152 (README, "The frame stands still
-/// while the formation does"). Below 0.15 (σ_min): 3 beyond 3 m and 6 sweeps missing a
-/// target; below 0.6: 3 and 5, and fields not back at the end 26 → 43 (at most 2 of 200).
+/// sweeps missing some target of issue 12 from 9 to 3 of 152, fields not back at the end from
+/// 26 to 34 (README, "The frame stands still while the formation does"). Below 0.15 (σ_min):
+/// 3 beyond 3 m and 6 sweeps missing a target; below 0.6: 3 and 5, and 43 not back. On six
+/// seeds run only after the choice it changed none of the 2 fields beyond 3 m.
 const FRAME_PACE: f64 = 0.3;
 
 /// How fast (1/s) the formation frame closes its lag behind the leader's heading
