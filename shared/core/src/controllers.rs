@@ -784,17 +784,25 @@ impl Recovery {
     }
 
     /// The tracked points for the slot points `p` (k, k+1, k+2), out of every obstacle seen in
-    /// `scan` (from pose `own`). Other robots are left to the safety layer: moving the slot out
+    /// `scan` (from pose `own`), moving at most [`crate::safe_slot::chase_speed`] at the leader's
+    /// pace `pace`. Other robots are left to the safety layer: moving the slot out
     /// of their discs too (d_s + margin) was tried and made the formation worse (followers
     /// pushed each other's slots around): 10 of 200 fields not re-formed instead of 5.
-    fn guard(&mut self, p: [Vector2<f64>; 3], own: &Pose, scan: &[ObstacleReading], t: f64) -> [Vector2<f64>; 3] {
+    fn guard(
+        &mut self,
+        p: [Vector2<f64>; 3],
+        own: &Pose,
+        scan: &[ObstacleReading],
+        pace: f64,
+        t: f64,
+    ) -> [Vector2<f64>; 3] {
         self.discs.clear();
         self.discs.extend(
             scan.iter()
                 .map(|r| Disc { centre: crate::sensor::world_position(own, &r.rel), radius: self.obstacle_radius }),
         );
 
-        let speed = crate::safe_slot::chase_speed(&p, t, self.v_max);
+        let speed = crate::safe_slot::chase_speed(&p, t, self.v_max, pace);
         self.guard.guard(p, &self.discs, speed, t)
     }
 }
@@ -1190,7 +1198,7 @@ impl FollowerController {
         };
         let p = [slot_point(&l0, &s0.slot()), slot_point(&l1, &s1.slot()), slot_point(&l2, &s2.slot())];
         let q = match &mut self.recovery {
-            Some(rec) => rec.guard(p, &own, scan, t),
+            Some(rec) => rec.guard(p, &own, scan, leader.pace, t),
             None => p,
         };
         let reference = through_points(q[0], q[1], q[2], t);

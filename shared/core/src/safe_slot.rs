@@ -52,8 +52,21 @@ pub const CHASE_GAIN: f64 = 2.0;
 /// stands still with.
 pub const CHASE_FLOOR: f64 = 1.0;
 
+/// The leader's pace σ below which [`CHASE_FLOOR`] shrinks in proportion to σ
+/// ([`chase_speed`]), to none at σ = 0: while the formation stops for a follower, a tracked
+/// point that differs from its standing slot stays where it is instead of going on round a
+/// disc at the floor. At the full floor it did so away from its follower with the leader
+/// standing still: wedge sweep seed 31337 field 95, 1.2 m in 1.1 s, 3.13 m from the follower.
+/// With the floor shrinking below σ = 0.3 (as [`crate::controllers`]' formation frame does),
+/// on 44 sweep seeds (200 fields each, two-follower and wedge, with and without noise; six of
+/// them run only after the formation frame's pace was chosen) fields with a follower beyond
+/// 3 m went from 4 to 0 of 35200 and sweeps missing some target of issue 12 from 5 to 3 of 176
+/// (README, "Nothing a follower tracks moves while the formation waits for it").
+pub const CHASE_PACE: f64 = 0.3;
+
 /// The speed (m/s) the tracked point may move at for the slot points `p` of ticks k, k+1, k+2
-/// (period `t`): [`CHASE_GAIN`] times the slot's speed plus [`CHASE_FLOOR`], at most `v_max`.
+/// (period `t`) at the leader's pace `pace`: [`CHASE_GAIN`] times the slot's speed plus
+/// [`CHASE_FLOOR`] (times min(1, σ / [`CHASE_PACE`])), at most `v_max`.
 ///
 /// At `v_max` whatever the slot did, a slot that stood still, or crept at the formation's
 /// waiting pace, near the centre of a disc had its tracked point run round the disc at 5 m/s
@@ -65,9 +78,9 @@ pub const CHASE_FLOOR: f64 = 1.0;
 /// wedge, with and without noise; README, "The tracked point moves as fast as its slot")
 /// fields with a follower beyond 3 m went from 10 to 4 and the formation RMS mean fell in 118
 /// of the 120 sweeps.
-pub fn chase_speed(p: &[Vector2<f64>; 3], t: f64, v_max: f64) -> f64 {
+pub fn chase_speed(p: &[Vector2<f64>; 3], t: f64, v_max: f64, pace: f64) -> f64 {
     let slot = (p[1] - p[0]).norm().max((p[2] - p[1]).norm()) / t;
-    (CHASE_GAIN * slot + CHASE_FLOOR).min(v_max)
+    (CHASE_GAIN * slot + CHASE_FLOOR * (pace / CHASE_PACE).clamp(0.0, 1.0)).min(v_max)
 }
 
 /// Projection passes over the discs (overlapping discs need several).
@@ -268,12 +281,33 @@ mod tests {
     fn the_tracked_point_moves_at_a_multiple_of_its_slots_speed() {
         let t = 0.01;
         let at = |v: f64| [Vector2::new(0.0, 0.0), Vector2::new(v * t, 0.0), Vector2::new(2.0 * v * t, 0.0)];
-        assert!((chase_speed(&at(0.0), t, 5.0) - CHASE_FLOOR).abs() < 1e-12);
-        assert!((chase_speed(&at(1.0), t, 5.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
-        assert_eq!(chase_speed(&at(4.0), t, 5.0), 5.0);
+        assert!((chase_speed(&at(0.0), t, 5.0, 1.0) - CHASE_FLOOR).abs() < 1e-12);
+        assert!((chase_speed(&at(1.0), t, 5.0, 1.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
+        assert_eq!(chase_speed(&at(4.0), t, 5.0, 1.0), 5.0);
         // Speeding up between k+1 and k+2 counts.
         let p = [Vector2::new(0.0, 0.0), Vector2::new(0.0, 0.0), Vector2::new(0.01, 0.0)];
-        assert!((chase_speed(&p, t, 5.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
+        assert!((chase_speed(&p, t, 5.0, 1.0) - (CHASE_GAIN + CHASE_FLOOR)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_tracked_point_of_a_standing_slot_stands_while_the_formation_does() {
+        let t = 0.01;
+        let still = [Vector2::new(0.0, 0.01); 3];
+        // The formation stopped: no floor, the point stays where it is.
+        assert_eq!(chase_speed(&still, t, 5.0, 0.0), 0.0);
+        let mut g = SlotGuard::new();
+        let d = [disc(0.0, 0.0, 0.9)];
+        let first = g.guard([Vector2::new(0.0, -0.05); 3], &d, 5.0, t)[0];
+        for _ in 0..50 {
+            assert_eq!(g.guard(still, &d, chase_speed(&still, t, 5.0, 0.0), t)[0], first);
+        }
+        // Half of CHASE_PACE: half the floor; from CHASE_PACE on the whole floor.
+        assert!((chase_speed(&still, t, 5.0, 0.5 * CHASE_PACE) - 0.5 * CHASE_FLOOR).abs() < 1e-12);
+        assert_eq!(chase_speed(&still, t, 5.0, CHASE_PACE), CHASE_FLOOR);
+        assert_eq!(chase_speed(&still, t, 5.0, 1.0), CHASE_FLOOR);
+        // A moving slot is still chased at twice its speed.
+        let moving = [Vector2::new(0.0, 0.0), Vector2::new(0.01, 0.0), Vector2::new(0.02, 0.0)];
+        assert!((chase_speed(&moving, t, 5.0, 0.0) - CHASE_GAIN).abs() < 1e-9);
     }
 
     #[test]
@@ -288,7 +322,7 @@ mod tests {
         let slot = [Vector2::new(0.0, 0.01); 3];
         let mut last = first;
         for _ in 0..50 {
-            let q = g.guard(slot, &d, chase_speed(&slot, t, 5.0), t)[0];
+            let q = g.guard(slot, &d, chase_speed(&slot, t, 5.0, 1.0), t)[0];
             assert!((q - last).norm() <= CHASE_FLOOR * t + 1e-9, "{last:?} -> {q:?}");
             last = q;
         }
