@@ -527,21 +527,6 @@ struct Recovery {
 /// (not back 2 to 0); the RMS after 5 s fell on every one of them. 0.5 and 2 m/s did no better.
 const FRAME_SWING: f64 = 1.0;
 
-/// The leader's pace σ below which [`FRAME_SWING`] shrinks in proportion to σ
-/// ([`Recovery::frame`]). The pacing stops the formation for a follower held back behind an
-/// obstacle ([`crate::pacing`]), but the leader, stopped at its reference, still turned on the
-/// spot toward the reference's heading at the 0.5 rad/s its hold lets it
-/// ([`turn_within_plan`]), and the frame swung the held follower's slot away at up to
-/// [`FRAME_SWING`]: in 5 of the 7 fields with a follower beyond 3 m on 38 sweep seeds (200
-/// fields each, two-follower and wedge, with and without noise: 30 seeds of stop 30 and 8
-/// fresh ones) the tracked point moved 1.3-2.2 m away with the leader standing still and
-/// turning. With the swing shrinking below σ = 0.3, fields beyond 3 m went from 7 to 2 and
-/// sweeps missing some target of issue 12 from 9 to 3 of 152, fields not back at the end from
-/// 26 to 34 (README, "The frame stands still while the formation does"). Below 0.15 (σ_min):
-/// 3 beyond 3 m and 6 sweeps missing a target; below 0.6: 3 and 5, and 43 not back. On six
-/// seeds run only after the choice it changed none of the 2 fields beyond 3 m.
-const FRAME_PACE: f64 = 0.3;
-
 /// How fast (1/s) the formation frame closes its lag behind the leader's heading
 /// ([`Recovery::frame`]). Closed at the bound's rate instead (a pure rate limit), the slot's
 /// speed dropped by [`FRAME_SWING`] in one tick when the lag closed, and the follower braked
@@ -697,14 +682,13 @@ impl Recovery {
     /// [`FRAME_SWING`] / `l_slot` rad/s: the slot point `l_slot` from the leader never swings
     /// sideways much faster than the plan's own turn carries it, and its speed changes without
     /// a jump when the lag closes. Until the bound first binds ψ = θ exactly; after it the
-    /// lag closes within a few seconds (to within 10⁻⁹ rad, then exactly). Below the pace
-    /// [`FRAME_PACE`] the swing bound shrinks with the leader's pace σ (`pace`), to none at
+    /// lag closes within a few seconds (to within 10⁻⁹ rad, then exactly). The swing bound
+    /// is scaled by [`crate::pacing::moving_share`] of the leader's pace σ (`pace`), to none at
     /// σ = 0: a formation paced to a stop keeps its frame (`omega_plan`, the plan's σ-scaled
     /// turn, is 0 then too). `elapsed`: ticks since the last call (more than one after missed
     /// ticks).
     fn frame(&mut self, l: [Pose; 3], omega_plan: f64, l_slot: f64, pace: f64, t: f64, elapsed: u64) -> [Pose; 3] {
-        let still = (pace / FRAME_PACE).clamp(0.0, 1.0);
-        let cap = omega_plan.abs() + FRAME_SWING * still / l_slot.max(1e-3);
+        let cap = omega_plan.abs() + FRAME_SWING * crate::pacing::moving_share(pace) / l_slot.max(1e-3);
         // From ψ with its lag, θ having turned by `dtheta` over `dt` since.
         let turn = |psi: f64, lag: f64, dtheta: f64, dt: f64, theta: f64| {
             let rate = (dtheta / dt + FRAME_GAIN * lag).clamp(-cap, cap);
@@ -1667,12 +1651,12 @@ mod tests {
         };
         // Stopped (σ = 0): the frame does not turn at all; the leader has turned 0.5 rad.
         assert_eq!(run(0.0).0, 0.0);
-        // At half of FRAME_PACE it turns at half the swing bound; from FRAME_PACE on at the
+        // At half of WAITING_PACE it turns at half the swing bound; from it on at the
         // whole bound (FRAME_SWING / l = 0.33 rad/s against the leader's 0.5).
         let bound = FRAME_SWING / l_slot;
-        let (half, _) = run(0.5 * FRAME_PACE);
+        let (half, _) = run(0.5 * crate::pacing::WAITING_PACE);
         assert!((half - 0.5 * bound).abs() < 0.02 * bound, "{half} rad in 1 s against {}", 0.5 * bound);
-        let (full, theta) = run(FRAME_PACE);
+        let (full, theta) = run(crate::pacing::WAITING_PACE);
         assert!((full - bound).abs() < 0.02 * bound && full < theta, "{full} rad in 1 s against {bound}");
         assert_eq!(run(1.0).0, full);
     }

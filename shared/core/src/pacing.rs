@@ -88,6 +88,36 @@ pub fn target_rate(p: &PacingParams, e: f64) -> f64 {
     1.0 - (1.0 - p.min_rate) * smooth
 }
 
+/// The pace σ below which what a follower tracks stands still with the formation
+/// ([`moving_share`]).
+///
+/// The pacing stops the formation for a follower held back behind an obstacle, but two things
+/// still moved that follower's tracked point away from it while the reference stood:
+/// - the formation frame ([`crate::controllers`]' `FRAME_SWING`): the leader, stopped at its
+///   reference, still turned on the spot toward the reference's heading at the 0.5 rad/s its
+///   hold lets it, and the frame swung the slot with it, 1.3-2.2 m in 5 of the 7 fields with a
+///   follower beyond 3 m on 38 sweep seeds (200 fields each, two-follower and wedge, with and
+///   without noise);
+/// - the chase floor ([`crate::safe_slot::CHASE_FLOOR`]): a tracked point apart from its
+///   standing slot went on round a disc toward it, away from the follower (wedge sweep seed
+///   31337 field 95, 1.2 m in 1.1 s, 3.13 m off).
+///
+/// Both are scaled by [`moving_share`]. With the frame's swing scaled, fields beyond 3 m went
+/// from 7 to 2 and sweeps missing some target of issue 12 from 9 to 3 of 152 on those 38
+/// seeds, fields not back at the end from 26 to 34 (README, "The frame stands still while the
+/// formation does"); 0.15 (σ_min) gave 3 beyond 3 m and 6 sweeps missing a target, 0.6 gave 3
+/// and 5 and 43 not back. With the chase floor scaled too (the same 0.3, not tuned again), on
+/// 44 seeds fields beyond 3 m went from 4 to 0 of 35200 and sweeps missing a target from 5 to
+/// 3 of 176 (README, "Nothing a follower tracks moves while the formation waits for it").
+pub const WAITING_PACE: f64 = 0.3;
+
+/// The share, min(1, σ / [`WAITING_PACE`]), of its own motion that what a follower tracks
+/// keeps at the leader's pace σ (`pace`): all of it from [`WAITING_PACE`] on, none once the
+/// formation stands still.
+pub fn moving_share(pace: f64) -> f64 {
+    (pace / WAITING_PACE).clamp(0.0, 1.0)
+}
+
 /// How much of σ* is left for a follower `h` from the point it tracks: 1 up to h₀, 0 from h₁
 /// on, smooth in between.
 pub fn stop_factor(p: &PacingParams, h: f64) -> f64 {

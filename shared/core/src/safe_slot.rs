@@ -52,21 +52,10 @@ pub const CHASE_GAIN: f64 = 2.0;
 /// stands still with.
 pub const CHASE_FLOOR: f64 = 1.0;
 
-/// The leader's pace σ below which [`CHASE_FLOOR`] shrinks in proportion to σ
-/// ([`chase_speed`]), to none at σ = 0: while the formation stops for a follower, a tracked
-/// point that differs from its standing slot stays where it is instead of going on round a
-/// disc at the floor. At the full floor it did so away from its follower with the leader
-/// standing still: wedge sweep seed 31337 field 95, 1.2 m in 1.1 s, 3.13 m from the follower.
-/// With the floor shrinking below σ = 0.3 (as [`crate::controllers`]' formation frame does),
-/// on 44 sweep seeds (200 fields each, two-follower and wedge, with and without noise; six of
-/// them run only after the formation frame's pace was chosen) fields with a follower beyond
-/// 3 m went from 4 to 0 of 35200 and sweeps missing some target of issue 12 from 5 to 3 of 176
-/// (README, "Nothing a follower tracks moves while the formation waits for it").
-pub const CHASE_PACE: f64 = 0.3;
-
 /// The speed (m/s) the tracked point may move at for the slot points `p` of ticks k, k+1, k+2
 /// (period `t`) at the leader's pace `pace`: [`CHASE_GAIN`] times the slot's speed plus
-/// [`CHASE_FLOOR`] (times min(1, σ / [`CHASE_PACE`])), at most `v_max`.
+/// [`CHASE_FLOOR`] (times [`crate::pacing::moving_share`]`(pace)`: while the formation stands
+/// still, a point apart from its standing slot stays where it is), at most `v_max`.
 ///
 /// At `v_max` whatever the slot did, a slot that stood still, or crept at the formation's
 /// waiting pace, near the centre of a disc had its tracked point run round the disc at 5 m/s
@@ -80,7 +69,7 @@ pub const CHASE_PACE: f64 = 0.3;
 /// of the 120 sweeps.
 pub fn chase_speed(p: &[Vector2<f64>; 3], t: f64, v_max: f64, pace: f64) -> f64 {
     let slot = (p[1] - p[0]).norm().max((p[2] - p[1]).norm()) / t;
-    (CHASE_GAIN * slot + CHASE_FLOOR * (pace / CHASE_PACE).clamp(0.0, 1.0)).min(v_max)
+    (CHASE_GAIN * slot + CHASE_FLOOR * crate::pacing::moving_share(pace)).min(v_max)
 }
 
 /// Projection passes over the discs (overlapping discs need several).
@@ -301,9 +290,9 @@ mod tests {
         for _ in 0..50 {
             assert_eq!(g.guard(still, &d, chase_speed(&still, t, 5.0, 0.0), t)[0], first);
         }
-        // Half of CHASE_PACE: half the floor; from CHASE_PACE on the whole floor.
-        assert!((chase_speed(&still, t, 5.0, 0.5 * CHASE_PACE) - 0.5 * CHASE_FLOOR).abs() < 1e-12);
-        assert_eq!(chase_speed(&still, t, 5.0, CHASE_PACE), CHASE_FLOOR);
+        // Half of WAITING_PACE: half the floor; from it on the whole floor.
+        assert!((chase_speed(&still, t, 5.0, 0.5 * crate::pacing::WAITING_PACE) - 0.5 * CHASE_FLOOR).abs() < 1e-12);
+        assert_eq!(chase_speed(&still, t, 5.0, crate::pacing::WAITING_PACE), CHASE_FLOOR);
         assert_eq!(chase_speed(&still, t, 5.0, 1.0), CHASE_FLOOR);
         // A moving slot is still chased at twice its speed.
         let moving = [Vector2::new(0.0, 0.0), Vector2::new(0.01, 0.0), Vector2::new(0.02, 0.0)];
