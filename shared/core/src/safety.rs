@@ -39,7 +39,7 @@
 //! A nominal command that meets every condition is returned unchanged, bit for bit (but for
 //! the [`BACK_TIME`] of backing out of a corner, below).
 //!
-//! Two additions for robots among robots (`filter` mode's formation keeping):
+//! Three additions for robots among robots (`filter` mode's formation keeping):
 //! - **Steering round robots.** While the controller asks for it
 //!   ([`SafetyFilter::steer_round_robots`]: a follower away from its slot, a leader away from
 //!   its reference), other robots get the look-ahead condition too, at half the budget like
@@ -59,6 +59,15 @@
 //!   Grover et al., "Deadlock analysis and resolution for multi-robot systems", WAFR 2020,
 //!   describe for barrier-filtered robots): the free directions of a robot in such a corner
 //!   all point back.
+//! - **Turning aside when held by a robot** ([`ESCAPE_AFTER`]): a robot held that long (as
+//!   for backing out) against another robot's centre condition turns toward the boundary's
+//!   tangent, as one standing still does, whatever its speed this tick. With measurement noise
+//!   the measured distance between two robots at the boundary is off by ±3 cm from one tick to
+//!   the next, and the centre condition lets the speed jitter by ±0.5 m/s with it: a robot held
+//!   face to face with another never stood still for a tick, kept its nominal turn toward a
+//!   goal behind the other, and the pair came on, backed out and came on again (sweep seeds
+//!   98989 and 24680 with noise, the leader and f1 for the last 27 and 15 s of a run).
+//!   Obstacle readings are exact and need no such rule.
 
 use crate::model::{Command, Pose};
 use crate::sensor::ObstacleReading;
@@ -139,6 +148,8 @@ pub struct SafetyFilter {
     backing: u32,
     /// [`HOLD_TIME`] (s).
     hold_time: f64,
+    /// [`ESCAPE_AFTER`] (s).
+    escape_after: f64,
 }
 
 /// What the robot knows around it this tick.
@@ -171,6 +182,7 @@ impl SafetyFilter {
             held: 0,
             backing: 0,
             hold_time: HOLD_TIME,
+            escape_after: ESCAPE_AFTER,
         }
     }
 
@@ -226,6 +238,8 @@ impl SafetyFilter {
     /// replaced by [`Self::back_out`]'s.
     fn filter_nominal(&mut self, nominal: Command, env: &Surroundings<'_>, back: bool) -> (Command, Intervention) {
         let t = self.period;
+        // Held (not backing out) for at least ESCAPE_AFTER, counted up to the last tick.
+        let held = !back && self.held as f64 * t >= self.escape_after;
         let gamma = (self.params.decay * t).clamp(1e-6, 1.0);
         // The boundary itself, 1 µm out: h_{k+1} ≥ (1 − γ) h_k holds exactly in real numbers,
         // and this keeps round-off from ever putting a robot a hair inside d_s.
@@ -305,10 +319,17 @@ impl SafetyFilter {
         // The centre conditions alone. If they hold a robot that wants to drive still (it is
         // at d_s, facing into the boundary), the nominal turn would keep it there for good
         // when it points at a goal behind the obstacle: it turns to the way along the
-        // boundary instead.
+        // boundary instead. So does one held against another robot for [`ESCAPE_AFTER`],
+        // whose speed jitters with the measured distance (module docs).
         let wants = u0[0].abs() > 4.0 * STALL_V;
+        let probe = [u0[0].signum() * 4.0 * STALL_V, 0.0];
+        let held_by_robot = held && self.hard[env.scan.len()..].iter().any(|c| !c.holds(probe));
         if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &[]) {
-            let omega = if wants && u[0].abs() < STALL_V { self.escape_turn(u0[0]).unwrap_or(u[1]) } else { u[1] };
+            let omega = if wants && (u[0].abs() < STALL_V || held_by_robot) {
+                self.escape_turn(u0[0]).unwrap_or(u[1])
+            } else {
+                u[1]
+            };
             return (Command::new(u[0], omega), Intervention::Adjusted);
         }
         let omega = wants.then(|| self.escape_turn(u0[0])).flatten().unwrap_or(nominal.y);
@@ -357,6 +378,18 @@ const ESCAPE_GAIN: f64 = 5.0;
 /// no better than 1 s (14 against 15 with this build) and left the two followers of wedge +
 /// noise seed 60606 field 165 in their corner 1 s longer (3.9 m from a slot against 1.8 m).
 pub const HOLD_TIME: f64 = 1.0;
+
+/// How long (s) a robot may stand held against another robot (within [`HELD_RADIUS`], its
+/// nominal command driving, the filter changing it, as for [`HOLD_TIME`]) before it turns along
+/// the boundary whatever its speed this tick (module docs). Below [`HOLD_TIME`], so it turns
+/// aside before it backs out. Chosen on the 49 sweep seeds of the README (200 fields, four
+/// cases each): sweeps missing some target 4 without the rule, 4 at 0.2 s (the three noise
+/// standoffs ended, but three wedge + noise fields went beyond 3 m: followers in a jam turned
+/// aside where they would have passed a moment later), 1 at 0.5 s; on ten seeds never run
+/// before, 0 without and 0 with it (worst field's RMS 0.92 → 0.68 m). For obstacles too
+/// (0.2 s), a leader among three obstacles turned in place for 2 s and a follower went 3.7 m
+/// off its slot (two-follower seed 271828, field 25).
+pub const ESCAPE_AFTER: f64 = 0.5;
 
 /// How far (m) a robot may move and still count as standing: its measured position jitters by
 /// centimetres with noise on, and the filter lets it rock at the boundary.
@@ -572,12 +605,36 @@ mod tests {
         hold_time: f64,
         ticks: usize,
     ) -> ([f64; 2], f64, f64) {
+        pursue_two_measured(start, goals, obstacles, [hold_time, ESCAPE_AFTER], 0.0, ticks)
+    }
+
+    /// [`pursue_two`] with [`ESCAPE_AFTER`] set too (`times`: hold time, escape-after), each
+    /// robot seeing the other's position off by a pseudo-random error of up to `jitter` (m) in
+    /// x and y, new every tick (the plant's measurement noise; uniform, seeded, so the run is
+    /// the same every time).
+    fn pursue_two_measured(
+        start: [Pose; 2],
+        goals: [Vector2<f64>; 2],
+        obstacles: &[Vector2<f64>],
+        times: [f64; 2],
+        jitter: f64,
+        ticks: usize,
+    ) -> ([f64; 2], f64, f64) {
         let params = SafetyParams { robot_margin: 0.1, ..SafetyParams::default() };
         let mut filters = [0, 1].map(|_| SafetyFilter::new(params, 0.6, 0.01, 5.0, 10.0));
         for f in &mut filters {
             f.steer_round_robots(true);
-            f.hold_time = hold_time;
+            f.hold_time = times[0];
+            f.escape_after = times[1];
         }
+        // xorshift64: uniform in [-jitter, jitter].
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut noise = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            jitter * (2.0 * (state >> 11) as f64 / (1u64 << 53) as f64 - 1.0)
+        };
         let mut s = start;
         let (mut to_goal, mut to_obstacle, mut apart) = ([f64::INFINITY; 2], f64::INFINITY, f64::INFINITY);
         let mut readings = Vec::new();
@@ -589,7 +646,7 @@ mod tests {
                 to_goal[i] = to_goal[i].min(d.norm());
                 let bearing = crate::angle::wrap(d.y.atan2(d.x) - now[i].z);
                 let nominal = Command::new(1.0, (3.0 * bearing).clamp(-10.0, 10.0));
-                let other = [now[1 - i].xy()];
+                let other = [now[1 - i].xy() + Vector2::new(noise(), noise())];
                 let (u, _) = filters[i].filter(nominal, &Surroundings { own: now[i], others: &other, scan: &readings });
                 s[i] = step(&now[i], &u, 0.01);
                 to_obstacle = obstacles.iter().map(|o| (s[i].xy() - o).norm()).fold(to_obstacle, f64::min);
@@ -608,15 +665,52 @@ mod tests {
         let obstacles = [Vector2::new(2.432, 11.891), Vector2::new(0.949, 12.528)];
         let start = [Pose::new(1.302, 12.02, 1.3), Pose::new(1.877, 11.614, 0.2)];
         let goals = [Vector2::new(1.27, 16.4), Vector2::new(3.18, 16.6)];
-        // Without the corner rule neither moves.
-        let (to_goal, to_obstacle, apart) = pursue_two(start, goals, &obstacles, f64::INFINITY, 1500);
+        // Without the corner rule (nor turning aside when held, which parts them too) neither
+        // moves.
+        let never = [f64::INFINITY; 2];
+        let (to_goal, to_obstacle, apart) = pursue_two_measured(start, goals, &obstacles, never, 0.0, 1500);
         assert!(to_goal.iter().all(|d| *d > 4.0), "{to_goal:?}");
         assert!(to_obstacle >= 0.6 && apart >= 0.7, "{to_obstacle} {apart}");
-        // With it f1 backs out and f2 goes through (f1's goal is behind the obstacle, and a
-        // pursuit straight at it has no way round: in a run the route gives it one).
-        let (to_goal, to_obstacle, apart) = pursue_two(start, goals, &obstacles, HOLD_TIME, 1500);
+        // With the corner rule f1 backs out and f2 goes through (f1's goal is behind the
+        // obstacle, and a pursuit straight at it has no way round: in a run the route gives it
+        // one).
+        let (to_goal, to_obstacle, apart) =
+            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, f64::INFINITY], 0.0, 1500);
         assert!(to_goal[1] < 0.05, "{to_goal:?}");
         assert!(to_obstacle >= 0.6 && apart >= 0.7, "{to_obstacle} {apart}");
+        // With turning aside as well, f1, held by f2 first, turns along f2's boundary and goes
+        // through before it backs out; f2 is then left with its goal straight behind an
+        // obstacle, the same pursuit without a way round.
+        let (to_goal, to_obstacle, apart) = pursue_two(start, goals, &obstacles, HOLD_TIME, 1500);
+        assert!(to_goal[0] < 0.05, "{to_goal:?}");
+        assert!(to_obstacle >= 0.6 && apart >= 0.7, "{to_obstacle} {apart}");
+    }
+
+    #[test]
+    fn two_robots_face_to_face_with_noisy_measurements_turn_aside_and_pass() {
+        // Two-follower + noise sweep seed 98989, field 17, at 12 s: the leader (its reference
+        // beyond f1) and f1 (its point beyond the leader) face to face 0.75 m apart, an
+        // obstacle on f1's right. The centre condition let each one's speed jitter by ±0.5 m/s
+        // with the ±3 cm of the measured distance, so neither ever stood still long enough to
+        // turn along the boundary, and each kept turning toward its goal behind the other:
+        // forward, held, backed out, forward again for the last 27 s of the run.
+        let obstacles = [Vector2::new(7.959, 7.439), Vector2::new(6.887, 6.203)];
+        let start = [Pose::new(9.012, 6.433, 1.16), Pose::new(8.871, 7.167, -1.85)];
+        let goals = [Vector2::new(10.47, 9.0), Vector2::new(8.19, 5.22)];
+        let never = f64::INFINITY;
+        // Exact measurements: they pass.
+        let (to_goal, ..) = pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, never], 0.0, 1000);
+        assert!(to_goal.iter().all(|d| *d < 0.05), "{to_goal:?}");
+        // With the noise, the rule of turning at a standstill alone does not part them.
+        let (to_goal, to_obstacle, apart) =
+            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, never], 0.03, 1000);
+        assert!(to_goal.iter().all(|d| *d > 1.0), "{to_goal:?}");
+        assert!(to_obstacle >= 0.6 && apart >= 0.7 - 0.06, "{to_obstacle} {apart}");
+        // Held for ESCAPE_AFTER, each turns along the boundary: they pass.
+        let (to_goal, to_obstacle, apart) =
+            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, ESCAPE_AFTER], 0.03, 1000);
+        assert!(to_goal.iter().all(|d| *d < 0.05), "{to_goal:?}");
+        assert!(to_obstacle >= 0.6 && apart >= 0.7 - 0.06, "{to_obstacle} {apart}");
     }
 
     proptest! {
