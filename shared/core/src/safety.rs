@@ -238,8 +238,8 @@ impl SafetyFilter {
     /// replaced by [`Self::back_out`]'s.
     fn filter_nominal(&mut self, nominal: Command, env: &Surroundings<'_>, back: bool) -> (Command, Intervention) {
         let t = self.period;
-        // Held (not backing out) for at least ESCAPE_AFTER, counted up to the last tick.
-        let held = !back && self.held as f64 * t >= self.escape_after;
+        // Held for at least ESCAPE_AFTER, counted up to the last tick (0 while backing out).
+        let held = self.held as f64 * t >= self.escape_after;
         let gamma = (self.params.decay * t).clamp(1e-6, 1.0);
         // The boundary itself, 1 µm out: h_{k+1} ≥ (1 − γ) h_k holds exactly in real numbers,
         // and this keeps round-off from ever putting a robot a hair inside d_s.
@@ -322,8 +322,7 @@ impl SafetyFilter {
         // boundary instead. So does one held against another robot for [`ESCAPE_AFTER`],
         // whose speed jitters with the measured distance (module docs).
         let wants = u0[0].abs() > 4.0 * STALL_V;
-        let probe = [u0[0].signum() * 4.0 * STALL_V, 0.0];
-        let held_by_robot = held && self.hard[env.scan.len()..].iter().any(|c| !c.holds(probe));
+        let held_by_robot = held && self.hard[env.scan.len()..].iter().any(|c| !c.holds(probe(u0[0])));
         if let Some(u) = solve_qp(u0, w, bounds, &self.hard, &[]) {
             let omega = if wants && (u[0].abs() < STALL_V || held_by_robot) {
                 self.escape_turn(u0[0]).unwrap_or(u[1])
@@ -343,7 +342,7 @@ impl SafetyFilter {
     /// head-on). `None` when no condition blocks it.
     fn escape_turn(&mut self, v: f64) -> Option<f64> {
         let s = if v < 0.0 { -1.0 } else { 1.0 };
-        let probe = [s * 4.0 * STALL_V, 0.0];
+        let probe = probe(v);
         let blocking = self.hard.iter().zip(&self.normals).filter(|(c, _)| !c.holds(probe));
         let n = blocking.fold(Vector2::zeros(), |acc, (_, n)| acc + n);
         let n = n.try_normalize(1e-9)?;
@@ -366,6 +365,12 @@ impl SafetyFilter {
     }
 }
 
+/// The command a condition blocks if it blocks a drive in the direction of `v`: a crawl at
+/// four times [`STALL_V`] that way, not turning.
+fn probe(v: f64) -> [f64; 2] {
+    [if v < 0.0 { -4.0 } else { 4.0 } * STALL_V, 0.0]
+}
+
 /// How fast a robot held at the boundary turns to the way along it (1/s, times the heading
 /// error).
 const ESCAPE_GAIN: f64 = 5.0;
@@ -385,8 +390,8 @@ pub const HOLD_TIME: f64 = 1.0;
 /// aside before it backs out. Chosen on the 49 sweep seeds of the README (200 fields, four
 /// cases each): sweeps missing some target 4 without the rule, 4 at 0.2 s (the three noise
 /// standoffs ended, but three wedge + noise fields went beyond 3 m: followers in a jam turned
-/// aside where they would have passed a moment later), 1 at 0.5 s; on ten seeds never run
-/// before, 0 without and 0 with it (worst field's RMS 0.92 → 0.68 m). For obstacles too
+/// aside where they would have passed a moment later), 1 at 0.5 s; on twenty seeds never run
+/// before, 0 without and 0 with it (worst field's RMS 0.92 → 0.68 m on the first ten). For obstacles too
 /// (0.2 s), a leader among three obstacles turned in place for 2 s and a follower went 3.7 m
 /// off its slot (two-follower seed 271828, field 25).
 pub const ESCAPE_AFTER: f64 = 0.5;
@@ -479,6 +484,9 @@ mod tests {
     use crate::model::step;
     use crate::sensor::scan;
     use proptest::prelude::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
 
     fn filter() -> SafetyFilter {
         SafetyFilter::new(SafetyParams::default(), 0.6, 0.01, 5.0, 10.0)
@@ -609,15 +617,15 @@ mod tests {
     }
 
     /// [`pursue_two`] with [`ESCAPE_AFTER`] set too (`times`: hold time, escape-after), each
-    /// robot seeing the other's position off by a pseudo-random error of up to `jitter` (m) in
-    /// x and y, new every tick (the plant's measurement noise; uniform, seeded, so the run is
-    /// the same every time).
+    /// robot seeing the other's position with the plant's measurement noise (`sigma` (m) in x
+    /// and y, drawn as [`crate::plant`] draws it, from a fixed seed, so the run is the same
+    /// every time).
     fn pursue_two_measured(
         start: [Pose; 2],
         goals: [Vector2<f64>; 2],
         obstacles: &[Vector2<f64>],
         times: [f64; 2],
-        jitter: f64,
+        sigma: f64,
         ticks: usize,
     ) -> ([f64; 2], f64, f64) {
         let params = SafetyParams { robot_margin: 0.1, ..SafetyParams::default() };
@@ -627,14 +635,8 @@ mod tests {
             f.hold_time = times[0];
             f.escape_after = times[1];
         }
-        // xorshift64: uniform in [-jitter, jitter].
-        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut noise = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            jitter * (2.0 * (state >> 11) as f64 / (1u64 << 53) as f64 - 1.0)
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut noise = || sigma * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut rng);
         let mut s = start;
         let (mut to_goal, mut to_obstacle, mut apart) = ([f64::INFINITY; 2], f64::INFINITY, f64::INFINITY);
         let mut readings = Vec::new();
@@ -693,7 +695,8 @@ mod tests {
         // obstacle on f1's right. The centre condition let each one's speed jitter by ±0.5 m/s
         // with the ±3 cm of the measured distance, so neither ever stood still long enough to
         // turn along the boundary, and each kept turning toward its goal behind the other:
-        // forward, held, backed out, forward again for the last 27 s of the run.
+        // forward, held, backed out, forward again for the last 27 s of the run. The noise is
+        // the sweep's, σ = 2 cm in x and y.
         let obstacles = [Vector2::new(7.959, 7.439), Vector2::new(6.887, 6.203)];
         let start = [Pose::new(9.012, 6.433, 1.16), Pose::new(8.871, 7.167, -1.85)];
         let goals = [Vector2::new(10.47, 9.0), Vector2::new(8.19, 5.22)];
@@ -703,12 +706,12 @@ mod tests {
         assert!(to_goal.iter().all(|d| *d < 0.05), "{to_goal:?}");
         // With the noise, the rule of turning at a standstill alone does not part them.
         let (to_goal, to_obstacle, apart) =
-            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, never], 0.03, 1000);
+            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, never], 0.02, 1000);
         assert!(to_goal.iter().all(|d| *d > 1.0), "{to_goal:?}");
         assert!(to_obstacle >= 0.6 && apart >= 0.7 - 0.06, "{to_obstacle} {apart}");
         // Held for ESCAPE_AFTER, each turns along the boundary: they pass.
         let (to_goal, to_obstacle, apart) =
-            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, ESCAPE_AFTER], 0.03, 1000);
+            pursue_two_measured(start, goals, &obstacles, [HOLD_TIME, ESCAPE_AFTER], 0.02, 1000);
         assert!(to_goal.iter().all(|d| *d < 0.05), "{to_goal:?}");
         assert!(to_obstacle >= 0.6 && apart >= 0.7 - 0.06, "{to_obstacle} {apart}");
     }
