@@ -152,6 +152,7 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
     let mut scene = None;
     let mut pose = None;
     let mut state = None;
+    let mut states = BTreeMap::<String, usize>::new();
     let mut ioaa = None;
     while got.get(&1).copied().unwrap_or(0) < 20 || got.get(&2).copied().unwrap_or(0) < 50 || ioaa.is_none() {
         assert!(Instant::now() < deadline, "messages received per subscription: {got:?}");
@@ -164,15 +165,22 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
         let payload = &b[13..];
         // Run time, not wall time: within the 10 s of the run.
         assert!(ts <= 10_000_000_000, "subscription {sub}: timestamp {ts} is not run time");
+        // One message a tick on the per-tick channels; the events of a tick share its time
+        // (under load, f1 and f2 can both miss the same tick: two "command held" events).
         if let Some(&prev) = last.get(&sub) {
-            assert!(ts > prev, "subscription {sub}: timestamp {ts} after {prev}");
+            let ordered = if sub == 4 { ts >= prev } else { ts > prev };
+            assert!(ordered, "subscription {sub}: timestamp {ts} after {prev}");
         }
         last.insert(sub, ts);
         *got.entry(sub).or_default() += 1;
         match sub {
             1 => scene = Some(SceneUpdate::decode(payload).expect("a SceneUpdate")),
             2 => pose = Some(PoseInFrame::decode(payload).expect("a PoseInFrame")),
-            3 => state = Some(serde_json::from_slice::<serde_json::Value>(payload).expect("JSON")),
+            3 => {
+                let s = serde_json::from_slice::<serde_json::Value>(payload).expect("JSON");
+                *states.entry(s["state"].as_str().unwrap_or("(none)").to_string()).or_default() += 1;
+                state = Some(s);
+            }
             4 => {
                 let log = Log::decode(payload).expect("a Log");
                 if log.name == "ioaa" {
@@ -213,7 +221,11 @@ fn a_foxglove_client_sees_the_live_run_and_leaving_does_not_disturb_it() {
     for k in ["deviation", "estimation_error", "heading_error", "v", "omega", "x", "x_hat"] {
         assert!(state[k].is_number(), "{k} in {state}");
     }
-    assert_eq!(state["state"], "ok", "{state}");
+    // f1 is ok most ticks; under load a missed tick shows as "held" (and a run of them as
+    // "lost") for those ticks.
+    let names = ["ok", "held", "lost", "braking"];
+    assert!(states.keys().all(|s| names.contains(&s.as_str())), "f1's states: {states:?}");
+    assert!(states.get("ok").is_some_and(|&n| 2 * n > got[&3]), "f1's states: {states:?}");
     let ioaa = ioaa.unwrap();
     assert!(ioaa.message.contains("obstacle"), "{ioaa:?}");
     // At its tick's run time (1.82, 8.59 or 8.85 s).
