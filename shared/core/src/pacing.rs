@@ -66,13 +66,22 @@ pub struct PacingParams {
     /// Stopping for the slots' error e instead (from 2.5 to 2.9 m) left 41 of 10400 fields not
     /// back: e counts a slot moved out of an obstacle's disc as error, and the formation stood
     /// still while the slot lay in the obstacle. From 2.1 to 2.5 m: the worst field's RMS
-    /// 1.01 m.
+    /// 1.01 m. Since lowered to 2.2-2.6 m: a follower held at the stop still moves away from
+    /// the point it tracks by what backing out of a corner takes it
+    /// ([`crate::safety::BACK_TIME`] at 0.5 m/s: 0.25 m), and at 2.8 m that crossed 3 m (sweep
+    /// seed 36363 with noise, field 183: f2 backed out from 2.85 to 3.05 m, then 3.28 m). On 89
+    /// sweep seeds (the 49 used to choose the filter's rules and 40 only run to check them; 356
+    /// sweeps) fields beyond 2.8 m went from 33 to 13 and beyond 3 m from 3 to 1, the RMS mean
+    /// unchanged (0.0489 → 0.0490 m), fields not back at the end 83 → 90. Two formations then
+    /// stood still for the rest of the run, the leader waiting in the one way its follower had
+    /// (RMS 1.43 and 1.44 m), which the leader's making way
+    /// ([`crate::controllers::LeaderController`]) ends.
     pub stop_at: f64,
 }
 
 impl Default for PacingParams {
     fn default() -> Self {
-        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.15, a_max: 2.0, stop_from: 2.4, stop_at: 2.8 }
+        Self { dead_zone: 0.5, full: 3.0, min_rate: 0.15, a_max: 2.0, stop_from: 2.2, stop_at: 2.6 }
     }
 }
 
