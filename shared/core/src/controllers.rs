@@ -124,6 +124,11 @@ pub struct LeaderController {
     way: WayRound,
     discs: Vec<Disc>,
     obstacle_radius: f64,
+    /// `filter` mode: whether the leader is boxed in short of [`LEADER_ROUTE_FROM`].
+    stuck: Stuck,
+    /// `filter` mode: the leader's reference moved out of the way of the follower the
+    /// formation waits for.
+    make_way: MakeWay,
     /// κ: how far (in ticks of the profile) the reference has come; k while σ = 1.
     progress: f64,
     /// Whether the trajectory-constraint switch has happened.
@@ -187,6 +192,8 @@ impl LeaderController {
             way: WayRound::new(LEADER_ROUTE_FROM),
             discs: Vec::new(),
             obstacle_radius: scenario.ioaa.d_r + scenario.ioaa.d_s + scenario.ioaa.margin,
+            stuck: Stuck::default(),
+            make_way: MakeWay::new(scenario),
             progress: 0.0,
             switched: false,
             lost: vec![false; scenario.followers.len()],
@@ -365,12 +372,31 @@ impl LeaderController {
         if switching && offsets.iter().all(|d| *d == 0.0) {
             r.input = self.profile.at(times.at(kappa)) * sigma;
         }
+        if self.recovery.is_some() {
+            // The follower the formation waits for, from where it is to the point it tracks.
+            let held = self
+                .tracked
+                .iter()
+                .zip(others)
+                .zip(&self.lost)
+                .filter(|(_, lost)| !**lost)
+                .map(|((d, p), _)| (*p, *d))
+                .max_by(|a, b| (a.0 - a.1).norm().total_cmp(&(b.0 - b.1).norm()))
+                .filter(|(p, d)| sigma < GIVE_WAY_BELOW && (p - d).norm() > GIVE_WAY_FROM);
+            let obstacles = scan.iter().map(|o| crate::sensor::world_position(&est, &o.rel));
+            let shift = self.make_way.update(est.xy(), held, obstacles, t);
+            r.pose.x += shift.x;
+            r.pose.y += shift.y;
+        }
         let (mut u, gain_fallback) = track(&mut self.lqr, &est, &r, t);
         if let Some((blend, gains)) = &self.recovery {
             let radius = self.obstacle_radius;
             self.discs.clear();
             self.discs
                 .extend(scan.iter().map(|o| Disc { centre: crate::sensor::world_position(&est, &o.rel), radius }));
+            let boxed =
+                self.stuck.update(est.xy(), r.pose.xy(), crate::route::clear(est.xy(), r.pose.xy(), &self.discs), t);
+            self.way.from = if boxed { ROUTE_FROM } else { LEADER_ROUTE_FROM };
             u = match self.way.command(&est, r.pose.xy(), r.input.x, &self.discs, gains) {
                 Some((c, _)) => c,
                 None => {
@@ -549,6 +575,141 @@ const ROUTE_FROM: f64 = 0.5;
 /// rose from 0.87 to 1.12 m. From 3 m: 0 not re-formed, 27 beyond 3 m, the wedge's worst 0.99 m.
 const LEADER_ROUTE_FROM: f64 = 3.0;
 
+/// How long (s) the leader may stay within [`crate::safety::HELD_RADIUS`] more than
+/// [`ROUTE_FROM`] from its reference, the straight line to it blocked, before it goes round from
+/// [`ROUTE_FROM`] on as a follower does ([`Stuck`]).
+///
+/// Short of [`LEADER_ROUTE_FROM`] nothing took a leader held against an obstacle round it: its
+/// reference, paced to σ_min by the followers that kept to their slots about the standing leader,
+/// crept past the obstacle, and the leader stood 0.5-3 m from it for 17 s (wedge + noise sweep
+/// seed 59595, field 26; its followers were not back at the end). Its safety layer did not back it
+/// out: its nominal command asked for a turn, not for speed.
+const LEADER_STUCK_AFTER: f64 = 2.0;
+
+/// `filter` mode: whether the leader is boxed in short of [`LEADER_ROUTE_FROM`]
+/// ([`LEADER_STUCK_AFTER`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Stuck {
+    /// Where the leader was when last seen to move (or within [`ROUTE_FROM`] of its reference).
+    anchor: Option<Vector2<f64>>,
+    /// Ticks it has stayed within [`crate::safety::HELD_RADIUS`] of `anchor` since.
+    ticks: u32,
+    boxed: bool,
+}
+
+impl Stuck {
+    /// The leader at `p`, its reference at `goal`, the straight line between them `clear` of the
+    /// obstacles' discs or not, ticks of `t` (s): whether it is boxed in. It is once it has
+    /// stayed within [`crate::safety::HELD_RADIUS`] for [`LEADER_STUCK_AFTER`] while more than
+    /// [`ROUTE_FROM`] from its reference, and stays so until it is within [`ROUTE_FROM`] of it or
+    /// the line is clear.
+    fn update(&mut self, p: Vector2<f64>, goal: Vector2<f64>, clear: bool, t: f64) -> bool {
+        let away = (p - goal).norm() > ROUTE_FROM;
+        match self.anchor {
+            Some(a) if away && (p - a).norm() <= crate::safety::HELD_RADIUS => self.ticks += 1,
+            _ => {
+                self.anchor = Some(p);
+                self.ticks = 0;
+            }
+        }
+        self.boxed = away && !clear && (self.boxed || self.ticks as f64 * t >= LEADER_STUCK_AFTER);
+        self.boxed
+    }
+}
+
+/// How much farther (m) than the clearance between two robots (d_s + margin + the noise margin)
+/// the leader keeps from the way of the follower the formation waits for ([`MakeWay`]).
+const MAKE_WAY_SLACK: f64 = 0.1;
+
+/// The farthest (m) the leader's reference is moved out of a follower's way ([`MakeWay`]).
+const MAKE_WAY_MAX: f64 = 1.0;
+
+/// `filter` mode: the leader's reference moved out of the way of the follower the formation
+/// waits for.
+///
+/// The formation stops for a follower held back by obstacles ([`crate::pacing`]), and the
+/// leader stands at its reference meanwhile. Where that is beside an obstacle, the leader can
+/// close the follower's one way round it: the follower's way round the robots too is far longer
+/// than round the obstacles alone ([`ROBOT_DETOUR`]), so it waits behind the leader, which waits
+/// for it, for good (sweep seeds 424242 and 80808 with noise, fields 79 and 9: f2 2.5-2.9 m from
+/// its tracked point for the last 15 s, the leader 0.6 and 0.9 m from the obstacle f2 had to
+/// pass, the field's RMS 1.44 and 1.43 m). While the formation waits (σ below
+/// [`GIVE_WAY_BELOW`]) for a follower more than [`GIVE_WAY_FROM`] from the point it tracks, the
+/// leader finds that follower's shortest way round the obstacles it sees ([`crate::route`], on
+/// discs of d_s + margin) and, if it stands closer to it than two robots' clearance plus
+/// [`MAKE_WAY_SLACK`], moves its reference away from the way's nearest point by what is
+/// missing, at most [`MAKE_WAY_MAX`] in all, at [`GIVE_WAY_RATE`]; the move is kept while the
+/// way is clear of it, and taken back at the same rate once the formation moves on (or no way
+/// is found). The slots move with the leader, so the follower's tracked point moves by as much.
+#[derive(Debug, Clone)]
+struct MakeWay {
+    router: crate::route::Router,
+    discs: Vec<Disc>,
+    /// d_s + margin: the discs round the obstacles of the follower's way.
+    radius: f64,
+    /// The clearance between two robots plus [`MAKE_WAY_SLACK`].
+    clearance: f64,
+    /// The reference's move now.
+    shift: Vector2<f64>,
+}
+
+impl MakeWay {
+    fn new(scenario: &Scenario) -> Self {
+        let io = &scenario.ioaa;
+        Self {
+            router: crate::route::Router::default(),
+            discs: Vec::new(),
+            radius: io.d_s + io.margin,
+            clearance: io.d_s + io.margin + scenario.noise_margin() + MAKE_WAY_SLACK,
+            shift: Vector2::zeros(),
+        }
+    }
+
+    /// The reference's move this tick, for the leader at `me` and the follower the formation
+    /// waits for going from `held.0` to `held.1` (`None`: no follower waited for) round the
+    /// `obstacles` (centres) the leader sees.
+    fn update(
+        &mut self,
+        me: Vector2<f64>,
+        held: Option<(Vector2<f64>, Vector2<f64>)>,
+        obstacles: impl Iterator<Item = Vector2<f64>>,
+        t: f64,
+    ) -> Vector2<f64> {
+        let mut target = Vector2::zeros();
+        if let Some((from, to)) = held {
+            let radius = self.radius;
+            self.discs.clear();
+            self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
+            if self.router.shortest(from, to, &self.discs).is_some() {
+                target = out_of_the_way(me, self.router.path(), self.clearance, self.shift);
+            }
+        }
+        approach(&mut self.shift, target, GIVE_WAY_RATE * t);
+        self.shift
+    }
+}
+
+/// The move of a robot at `me`, already moved by `shift`, that takes it `clearance` from the
+/// polyline `way`: `shift` kept while it is that far already, else added to by what is missing,
+/// away from the way's nearest point, and at most [`MAKE_WAY_MAX`] long in all.
+fn out_of_the_way(me: Vector2<f64>, way: &[Vector2<f64>], clearance: f64, shift: Vector2<f64>) -> Vector2<f64> {
+    let Some(c) = crate::route::nearest_on(way, me) else { return shift };
+    let d = (me - c).norm();
+    if d >= clearance || d <= 1e-9 {
+        return shift;
+    }
+    let target = shift + (me - c) / d * (clearance - d);
+    let n = target.norm();
+    if n > MAKE_WAY_MAX { target * (MAKE_WAY_MAX / n) } else { target }
+}
+
+/// Moves `shift` toward `target` by at most `step` (m).
+fn approach(shift: &mut Vector2<f64>, target: Vector2<f64>, step: f64) {
+    let change = target - *shift;
+    let n = change.norm();
+    *shift += if n > step { change * (step / n) } else { change };
+}
+
 /// How far ahead along that way the follower aims (m).
 const ROUTE_LOOKAHEAD: f64 = 0.6;
 
@@ -669,10 +830,7 @@ impl Recovery {
                 target = (from - c) / d.max(1e-9) * GIVE_WAY;
             }
         }
-        let step = GIVE_WAY_RATE * t;
-        let change = target - self.shift;
-        let n = change.norm();
-        self.shift += if n > step { change * (step / n) } else { change };
+        approach(&mut self.shift, target, GIVE_WAY_RATE * t);
         p + self.shift
     }
 
@@ -1399,6 +1557,62 @@ mod tests {
         assert!(moved < 1e-3, "{moved} m");
         // A lost follower does not stop it.
         assert_eq!(run(true).0, 1.0);
+    }
+
+    #[test]
+    fn a_leader_held_still_away_from_its_reference_counts_as_boxed_in() {
+        let t = 0.01;
+        let after = (LEADER_STUCK_AFTER / t).round() as usize;
+        let goal = Vector2::new(2.0, 0.0);
+        let mut s = Stuck::default();
+        // Held (jittering by 5 cm) 2 m from its reference, the line blocked: boxed in after
+        // LEADER_STUCK_AFTER, not before.
+        for i in 0..after {
+            let p = Vector2::new(0.05 * (i % 2) as f64, 0.0);
+            assert!(!s.update(p, goal, false, t), "tick {i}");
+        }
+        assert!(s.update(Vector2::zeros(), goal, false, t));
+        // Boxed in, it stays so while it moves round, until the line is clear.
+        assert!(s.update(Vector2::new(0.5, 1.0), goal, false, t));
+        assert!(!s.update(Vector2::new(1.0, 1.0), goal, true, t));
+        // Near its reference it never is.
+        let mut near = Stuck::default();
+        assert!((0..2 * after).all(|_| !near.update(Vector2::new(1.6, 0.0), goal, false, t)));
+        // Moving (0.2 m a second, beyond HELD_RADIUS within the time) it is not either.
+        let mut moving = Stuck::default();
+        assert!((0..2 * after).all(|i| !moving.update(Vector2::new(0.0, 0.002 * i as f64), goal, false, t)));
+    }
+
+    #[test]
+    fn the_leader_moves_out_of_a_way_by_what_is_missing() {
+        let way = [Vector2::new(0.0, 0.0), Vector2::new(4.0, 0.0)];
+        // 0.3 m from the way, 0.8 m wanted: 0.5 m more, straight away from it.
+        let s = out_of_the_way(Vector2::new(1.0, 0.3), &way, 0.8, Vector2::zeros());
+        assert!((s - Vector2::new(0.0, 0.5)).norm() < 1e-12, "{s:?}");
+        // Far enough already: the move so far is kept.
+        let kept = Vector2::new(0.0, 0.4);
+        assert_eq!(out_of_the_way(Vector2::new(1.0, 0.9), &way, 0.8, kept), kept);
+        // Never more than MAKE_WAY_MAX in all.
+        let s = out_of_the_way(Vector2::new(1.0, -0.1), &way, 0.8, Vector2::new(0.0, -0.6));
+        assert!((s.norm() - MAKE_WAY_MAX).abs() < 1e-12 && s.y < 0.0, "{s:?}");
+        // The leader's reference moves there at GIVE_WAY_RATE, and back once nobody is waited for.
+        let s = Scenario::load("paper-part1", &["noise.enabled=true".to_string()]).unwrap_or_else(|e| panic!("{e}"));
+        let mut mw = MakeWay::new(&s);
+        let clearance = s.ioaa.d_s + s.ioaa.margin + s.noise_margin() + MAKE_WAY_SLACK;
+        let me = Vector2::new(1.0, 0.3);
+        let held = Some((Vector2::new(-2.0, 0.0), Vector2::new(4.0, 0.0)));
+        let t = s.period;
+        let first = mw.update(me, held, std::iter::empty(), t);
+        assert!((first - Vector2::new(0.0, GIVE_WAY_RATE * t)).norm() < 1e-12, "{first:?}");
+        let mut shift = first;
+        for _ in 0..200 {
+            shift = mw.update(me + shift, held, std::iter::empty(), t);
+        }
+        assert!((shift.y - (clearance - 0.3)).abs() < 1e-9 && shift.x.abs() < 1e-12, "{shift:?}");
+        for _ in 0..200 {
+            shift = mw.update(me + shift, None, std::iter::empty(), t);
+        }
+        assert_eq!(shift, Vector2::zeros());
     }
 
     #[test]

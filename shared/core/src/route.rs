@@ -22,12 +22,25 @@ use nalgebra::Vector2;
 /// Vertices of the polygon that stands in for each disc.
 pub const SIDES: usize = 16;
 
-/// Whether the segment a→b passes closer than its radius to the centre of `d`.
-pub fn segment_hits(a: Vector2<f64>, b: Vector2<f64>, d: &Disc) -> bool {
+/// The point of the segment a→b nearest to `p`.
+fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> Vector2<f64> {
     let ab = b - a;
     let len2 = ab.norm_squared();
-    let s = if len2 > 0.0 { ((d.centre - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    (a + ab * s - d.centre).norm() < d.radius
+    let s = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    a + ab * s
+}
+
+/// Whether the segment a→b passes closer than its radius to the centre of `d`.
+pub fn segment_hits(a: Vector2<f64>, b: Vector2<f64>, d: &Disc) -> bool {
+    (nearest_on_segment(a, b, d.centre) - d.centre).norm() < d.radius
+}
+
+/// The point of the polyline `path` nearest to `p` (the first of equally near ones); `None`
+/// for a path of fewer than two points.
+pub fn nearest_on(path: &[Vector2<f64>], p: Vector2<f64>) -> Option<Vector2<f64>> {
+    path.windows(2)
+        .map(|w| nearest_on_segment(w[0], w[1], p))
+        .min_by(|a, b| (a - p).norm_squared().total_cmp(&(b - p).norm_squared()))
 }
 
 fn inside(p: Vector2<f64>, d: &Disc) -> bool {
@@ -169,6 +182,17 @@ mod tests {
 
     fn path_is_clear(path: &[Vector2<f64>], discs: &[Disc]) -> bool {
         path.windows(2).all(|w| discs.iter().all(|d| !segment_hits(w[0], w[1], d)))
+    }
+
+    #[test]
+    fn the_nearest_point_of_a_path() {
+        let path = [Vector2::new(0.0, 0.0), Vector2::new(2.0, 0.0), Vector2::new(2.0, 2.0)];
+        // Beside the first leg, beyond the corner, past the end.
+        assert_eq!(nearest_on(&path, Vector2::new(1.0, -0.5)), Some(Vector2::new(1.0, 0.0)));
+        assert_eq!(nearest_on(&path, Vector2::new(3.0, -1.0)), Some(Vector2::new(2.0, 0.0)));
+        assert_eq!(nearest_on(&path, Vector2::new(1.5, 3.0)), Some(Vector2::new(2.0, 2.0)));
+        assert_eq!(nearest_on(&path, Vector2::new(2.5, 1.0)), Some(Vector2::new(2.0, 1.0)));
+        assert_eq!(nearest_on(&path[..1], Vector2::zeros()), None);
     }
 
     #[test]

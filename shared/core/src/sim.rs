@@ -236,6 +236,48 @@ mod tests {
     }
 
     #[test]
+    fn a_leader_held_short_of_its_reference_goes_round() {
+        // Wedge + noise sweep seed 59595, field 26: the leader, held against an obstacle 0.5-3 m
+        // from its reference (short of LEADER_ROUTE_FROM), stood there for 17 s and its
+        // followers were not back at the end. Held still for LEADER_STUCK_AFTER, it goes round.
+        let s = Scenario::load(
+            "branch-b1",
+            &[
+                "duration=40".into(),
+                "noise.enabled=true".into(),
+                "obstacles=[{position=[1.1007401506221948,22.208262877413034]},\
+                 {position=[2.8915447020110996,21.737427494398965]},\
+                 {position=[2.816011712298781,11.980339968209456]}]"
+                    .into(),
+            ],
+        )
+        .and_then(|s| s.with_wedge(8))
+        .unwrap_or_else(|e| panic!("{e}"));
+        let summary = Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert_kept_clear_and_back(&summary, false);
+        assert!(robot(&summary, "leader").max_deviation < 1.5, "{:?}", robot(&summary, "leader"));
+    }
+
+    #[test]
+    fn the_leader_makes_way_for_the_follower_it_waits_for() {
+        // Sweep seed 424242 with noise, field 79: the formation stopped for f2, which had to
+        // pass the first obstacle on the side where the leader stood waiting, 0.6 m from it;
+        // f2 stood 2.5-2.8 m from the point it tracked for the last 15 s. The leader makes way.
+        let s = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "noise.enabled=true",
+                "obstacles=[{position=[14.6902325131698,12.142239512366277]},\
+                 {position=[19.623574000979726,13.208112896428732]},\
+                 {position=[13.39838542281734,11.575202821290748]}]",
+            ],
+        )
+        .0;
+        assert_kept_clear_and_back(&s, false);
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);
