@@ -581,9 +581,9 @@ const LEADER_ROUTE_FROM: f64 = 3.0;
 ///
 /// Short of [`LEADER_ROUTE_FROM`] nothing took a leader held against an obstacle round it: its
 /// reference, paced to σ_min by the followers that kept to their slots about the standing leader,
-/// crept past the obstacle, and the leader stood 0.5-3 m from it for 17 s (wedge + noise sweep
-/// seed 59595, field 26; its followers were not back at the end). Its safety layer did not back it
-/// out: its nominal command asked for a turn, not for speed.
+/// crept past the obstacle, and the leader stood at d_s from the obstacle, 0.5-3 m from its
+/// reference, for 17 s, v = 0 and its turn rate chattering (wedge + noise sweep seed 59595, field
+/// 26; its followers were not back at the end).
 const LEADER_STUCK_AFTER: f64 = 2.0;
 
 /// `filter` mode: whether the leader is boxed in short of [`LEADER_ROUTE_FROM`]
@@ -641,6 +641,8 @@ const MAKE_WAY_MAX: f64 = 1.0;
 /// missing, at most [`MAKE_WAY_MAX`] in all, at [`GIVE_WAY_RATE`]; the move is kept while the
 /// way is clear of it, and taken back at the same rate once the formation moves on (or no way
 /// is found). The slots move with the leader, so the follower's tracked point moves by as much.
+/// The leader's CSV `x_d, y_d` stay its reference without the move, so the move counts as the
+/// leader's deviation.
 #[derive(Debug, Clone)]
 struct MakeWay {
     router: crate::route::Router,
