@@ -5,7 +5,7 @@ use crate::control::{Correction, gain_control};
 use crate::ekf::Ekf;
 use crate::ioaa::{Ioaa, IoaaEvent, IoaaMode, SlotState};
 use crate::model::{Command, Pose, step};
-use crate::pacing::{Pacing, PacingParams, feasible_rate, formation_error, held_error};
+use crate::pacing::{Pacing, PacingParams, feasible_rate, formation_error, held_error, most_held};
 use crate::reference::{Reference, follower_reference, slot_point, through_points};
 use crate::riccati::LqrSolver;
 use crate::safe_slot::{Disc, SlotGuard};
@@ -374,15 +374,9 @@ impl LeaderController {
         }
         if self.recovery.is_some() {
             // The follower the formation waits for, from where it is to the point it tracks.
-            let held = self
-                .tracked
-                .iter()
-                .zip(others)
-                .zip(&self.lost)
-                .filter(|(_, lost)| !**lost)
-                .map(|((d, p), _)| (*p, *d))
-                .max_by(|a, b| (a.0 - a.1).norm().total_cmp(&(b.0 - b.1).norm()))
-                .filter(|(p, d)| sigma < GIVE_WAY_BELOW && (p - d).norm() > GIVE_WAY_FROM);
+            let held = most_held(self.tracked.iter().copied(), others, &self.lost)
+                .filter(|h| sigma < GIVE_WAY_BELOW && h.2 > GIVE_WAY_FROM)
+                .map(|(p, d, _)| (p, d));
             let obstacles = scan.iter().map(|o| crate::sensor::world_position(&est, &o.rel));
             let shift = self.make_way.update(est.xy(), held, obstacles, t);
             r.pose.x += shift.x;

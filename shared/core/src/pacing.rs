@@ -133,16 +133,28 @@ pub fn stop_factor(p: &PacingParams, h: f64) -> f64 {
     1.0 - crate::tracking::smoothstep((h - p.stop_from) / (p.stop_at - p.stop_from))
 }
 
-/// The largest distance of a follower (not marked `lost`) at `positions[i]` from the i-th of
-/// the points it tracks, `tracked`; 0 with no tracked points.
-pub fn held_error(tracked: impl IntoIterator<Item = Vector2<f64>>, positions: &[Vector2<f64>], lost: &[bool]) -> f64 {
+/// The follower (not marked `lost`) at `positions[i]` farthest from the i-th of the points it
+/// tracks, `tracked` (the last of equally far ones; a NaN distance counts as none): its
+/// position, that point and the distance. `None` with no tracked points.
+pub fn most_held(
+    tracked: impl IntoIterator<Item = Vector2<f64>>,
+    positions: &[Vector2<f64>],
+    lost: &[bool],
+) -> Option<(Vector2<f64>, Vector2<f64>, f64)> {
     tracked
         .into_iter()
         .zip(positions)
         .enumerate()
         .filter(|(i, _)| !lost.get(*i).copied().unwrap_or(false))
-        .map(|(_, (d, p))| (p - d).norm())
-        .fold(0.0, f64::max)
+        .map(|(_, (d, p))| (*p, d, (p - d).norm()))
+        .filter(|h| !h.2.is_nan())
+        .max_by(|a, b| a.2.total_cmp(&b.2))
+}
+
+/// The largest distance of a follower (not marked `lost`) from the point it tracks
+/// ([`most_held`]); 0 with no tracked points.
+pub fn held_error(tracked: impl IntoIterator<Item = Vector2<f64>>, positions: &[Vector2<f64>], lost: &[bool]) -> f64 {
+    most_held(tracked, positions, lost).map_or(0.0, |h| h.2)
 }
 
 /// The largest distance of a follower from its slot, over the followers not marked `lost`:
@@ -295,6 +307,9 @@ mod tests {
         assert!((held_error(tracked, &pos, &[false, false]) - 3.0).abs() < 1e-12);
         assert!((held_error(tracked, &pos, &[false, true]) - 1.0).abs() < 1e-12);
         assert_eq!(held_error(std::iter::empty(), &pos, &[false, false]), 0.0);
+        // Which follower: its position, its tracked point, the distance.
+        assert_eq!(most_held(tracked, &pos, &[false, false]), Some((pos[1], tracked[1], 3.0)));
+        assert_eq!(most_held(tracked, &pos, &[false, true]), Some((pos[0], tracked[0], 1.0)));
     }
 
     #[test]
