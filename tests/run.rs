@@ -71,6 +71,22 @@ fn lockstep_equals_sim_part3() {
     lockstep_equals_sim("paper-part3", &[]);
 }
 
+/// The field where f1 makes way for f2, which the formation waits for (sweep seed 76717, field
+/// 39; `formation_core::sim`'s test of it): each follower process takes the others' tracked
+/// points from the plant's measurement, as the simulator takes them from its rows.
+#[test]
+fn lockstep_equals_sim_when_a_follower_makes_way() {
+    lockstep_equals_sim(
+        "paper-part1",
+        &[
+            "duration=22",
+            "obstacles=[{position=[10.454936832763307,7.667584828590498]},\
+             {position=[18.606415379510583,15.754704886964968]},\
+             {position=[10.185747710514313,9.349177628124956]}]",
+        ],
+    );
+}
+
 #[test]
 fn realtime_run_has_every_robot_at_every_tick_and_converges() {
     let _x = exclusive();

@@ -127,6 +127,7 @@ impl Follower {
         let applied = |r: usize| Command::new(m.applied[r][0], m.applied[r][1]);
         let (own_u, leader_u) = (applied(self.slot), applied(0));
         neighbours(m, self.slot, &mut self.others);
+        self.ctrl.set_others_tracked(others_tracked(m, self.slot));
         if let Some(wait) = self.scan_for(&t, leader.is_some()) {
             return Ok(wait);
         }
@@ -213,6 +214,13 @@ impl Follower {
         self.ports.command.send(&CommandWire::from_follower(t.k, self.slot as u32, &out))?;
         Ok(self.brake_poll)
     }
+}
+
+/// The points the other robots tracked and whether the plant brakes them, in the order of
+/// [`neighbours`] (for making way for the follower the formation waits for).
+fn others_tracked(m: &Measurement, slot: usize) -> impl Iterator<Item = (Vector2<f64>, bool)> + '_ {
+    let rows = m.tracked[..m.robots as usize].iter().zip(&m.lost).enumerate();
+    rows.filter(move |(j, _)| *j != slot).map(|(_, (p, lost))| (Vector2::new(p[0], p[1]), *lost != 0))
 }
 
 /// The other robots' measured positions, for the safety layer.

@@ -527,9 +527,10 @@ struct Recovery {
     route_radius: f64,
     /// The reference heading of the last tick the tracked point moved ([`Self::steady`]).
     heading: Option<f64>,
-    /// The shift of the point aimed at while giving way ([`Self::give_way`]), and the
-    /// distance to another robot within which this one gives way.
-    shift: Vector2<f64>,
+    /// The shift of the point aimed at while giving way ([`Self::give_way`]) and the way of the
+    /// follower the formation waits for, and the distance to another robot within which this
+    /// one gives way.
+    make_way: MakeWay,
     yield_radius: f64,
     /// ψ, the heading of the formation frame the slot is laid out in at the last tick
     /// ([`Recovery::frame`]).
@@ -671,15 +672,28 @@ impl MakeWay {
         obstacles: impl Iterator<Item = Vector2<f64>>,
         t: f64,
     ) -> Vector2<f64> {
-        let mut target = Vector2::zeros();
-        if let Some((from, to)) = held {
-            let radius = self.radius;
-            self.discs.clear();
-            self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
-            if self.router.shortest(from, to, &self.discs).is_some() {
-                target = out_of_the_way(me, self.router.path(), self.clearance, self.shift);
-            }
-        }
+        let target = held.and_then(|h| self.target(me, h, obstacles)).unwrap_or_else(Vector2::zeros);
+        self.move_to(target, t)
+    }
+
+    /// The move wanted for a robot at `me` out of the way of a robot going from `held.0` to
+    /// `held.1` round the `obstacles` (centres) ([`out_of_the_way`] of the move so far), or
+    /// `None` when the obstacles close its way off.
+    fn target(
+        &mut self,
+        me: Vector2<f64>,
+        (from, to): (Vector2<f64>, Vector2<f64>),
+        obstacles: impl Iterator<Item = Vector2<f64>>,
+    ) -> Option<Vector2<f64>> {
+        let radius = self.radius;
+        self.discs.clear();
+        self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
+        self.router.shortest(from, to, &self.discs)?;
+        Some(out_of_the_way(me, self.router.path(), self.clearance, self.shift))
+    }
+
+    /// The move, taken toward `target` at [`GIVE_WAY_RATE`].
+    fn move_to(&mut self, target: Vector2<f64>, t: f64) -> Vector2<f64> {
         approach(&mut self.shift, target, GIVE_WAY_RATE * t);
         self.shift
     }
@@ -770,6 +784,29 @@ fn matching_gains(scenario: &Scenario) -> KanayamaGains {
 /// used alone, so this changes nothing there.
 const RECOVERY_BANDWIDTH: f64 = 3.0;
 
+/// A follower's view of the other robots, the leader first, each follower in order: where
+/// they are measured, the points they tracked with the commands applied up to this tick, and
+/// whether the plant brakes them.
+#[derive(Debug, Clone, Copy)]
+struct Others<'a> {
+    at: &'a [Vector2<f64>],
+    tracked: &'a [Vector2<f64>],
+    lost: &'a [bool],
+}
+
+#[cfg(test)]
+impl<'a> Others<'a> {
+    /// Robots measured `at` these positions, with no tracked points known.
+    fn measured(at: &'a [Vector2<f64>]) -> Self {
+        Self { at, tracked: &[], lost: &[] }
+    }
+}
+
+/// The followers' rows of an [`Others`] list: all but its first, the leader's.
+fn followers<T>(rows: &[T]) -> &[T] {
+    rows.get(1..).unwrap_or(&[])
+}
+
 impl Recovery {
     fn new(scenario: &Scenario) -> Self {
         let io = &scenario.ioaa;
@@ -786,7 +823,7 @@ impl Recovery {
             route_radius: io.d_s + io.margin,
             heading: None,
             frame: None,
-            shift: Vector2::zeros(),
+            make_way: MakeWay::new(scenario),
             yield_radius: io.d_s + scenario.noise_margin() + GIVE_WAY_RANGE,
         }
     }
@@ -797,13 +834,17 @@ impl Recovery {
         self.guard.reset();
         self.heading = None;
         self.frame = None;
-        self.shift = Vector2::zeros();
+        self.make_way.shift = Vector2::zeros();
     }
 
-    /// The point this follower aims at: its tracked point `p` shifted by up to [`GIVE_WAY`]
-    /// away from the nearest other robot within `yield_radius`, while the formation waits
-    /// (`pace` below [`GIVE_WAY_BELOW`]) and this follower is within [`GIVE_WAY_FROM`] of the
-    /// point it aims at; the shift moves toward that (or back to zero) at [`GIVE_WAY_RATE`].
+    /// The point this follower aims at: its tracked point `p` shifted while the formation
+    /// waits (`pace` below [`GIVE_WAY_BELOW`]) and this follower is within [`GIVE_WAY_FROM`] of
+    /// the point it aims at; the shift moves toward what is wanted (or back to zero) at
+    /// [`GIVE_WAY_RATE`]. Wanted is, if another follower is more than [`GIVE_WAY_FROM`] from
+    /// the point it tracks (`others`' tracked points), the move out of that follower's way
+    /// (the farthest one's) round the obstacles this one sees, as the leader makes way
+    /// ([`MakeWay`]); else up to [`GIVE_WAY`] away from the nearest other robot within
+    /// `yield_radius`.
     ///
     /// The pacing slows the whole formation for a follower held back, and so the followers
     /// that hold it: wedge + noise seed 8642 field 98, f6 stood 0.75 m behind f7, which kept
@@ -811,23 +852,35 @@ impl Recovery {
     /// moved 5 m on; two-follower + noise seed 97531 field 21, f1 near its slot closed the gap
     /// between itself and an obstacle that f2 had to take, for 5 s. A follower in formation
     /// next to another robot while the formation waits is probably in its way, and stepping
-    /// half a metre aside opens the way. The deviation this costs is counted: the CSV's
-    /// `x_d, y_d` stay the tracked point, not the shifted one.
-    fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &[Vector2<f64>], t: f64) -> Vector2<f64> {
+    /// half a metre aside opens the way. But half a metre straight away from the nearest
+    /// robot did not open every way: sweep seed 76717, field 39, f1 kept 0.6 m from f2 in the
+    /// way f2 had to take round an obstacle, the formation stopped for f2, and f2 stood 2.6 m
+    /// from its point for the last 20 s (the field's RMS 1.50 m). Moved out of the way of the
+    /// follower waited for, on twenty sweep seeds never used to tune (80 sweeps of 200 fields,
+    /// two-follower and wedge, with and without noise; with the corner vertices of
+    /// [`crate::route`]) sweeps missing a target went from 6 to 1, fields not back at the end
+    /// from 11 to 7. The deviation this costs is counted: the CSV's `x_d, y_d` stay the tracked
+    /// point, not the shifted one.
+    fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &Others<'_>, t: f64) -> Vector2<f64> {
         let from = own.xy();
         let mut target = Vector2::zeros();
-        if pace < GIVE_WAY_BELOW && (from - p - self.shift).norm() < GIVE_WAY_FROM {
-            let near = others
-                .iter()
-                .map(|c| (c, (from - c).norm()))
-                .filter(|(_, d)| *d < self.yield_radius)
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            if let Some((c, d)) = near {
-                target = (from - c) / d.max(1e-9) * GIVE_WAY;
-            }
+        if pace < GIVE_WAY_BELOW && (from - p - self.make_way.shift).norm() < GIVE_WAY_FROM {
+            // The follower the formation waits for (not the leader, the first of the others).
+            let tracked = followers(others.tracked).iter().copied();
+            let held = most_held(tracked, followers(others.at), followers(others.lost)).filter(|h| h.2 > GIVE_WAY_FROM);
+            let obstacles = self.discs.iter().map(|d| d.centre);
+            target = match held.and_then(|(q, d, _)| self.make_way.target(from, (q, d), obstacles)) {
+                Some(out) => out,
+                None => others
+                    .at
+                    .iter()
+                    .map(|c| (c, (from - c).norm()))
+                    .filter(|(_, d)| *d < self.yield_radius)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map_or(target, |(c, d)| (from - c) / d.max(1e-9) * GIVE_WAY),
+            };
         }
-        approach(&mut self.shift, target, GIVE_WAY_RATE * t);
-        p + self.shift
+        p + self.make_way.move_to(target, t)
     }
 
     /// The leader poses `l` (k, k+1, k+2) with their headings replaced by the formation
@@ -1146,6 +1199,9 @@ pub struct FollowerController {
     safety: Option<SafetyFilter>,
     recovery: Option<Recovery>,
     soft: SoftStart,
+    /// The other robots' tracked points and lost flags ([`Self::set_others_tracked`]).
+    others_tracked: Vec<Vector2<f64>>,
+    others_lost: Vec<bool>,
 }
 
 impl FollowerController {
@@ -1172,6 +1228,8 @@ impl FollowerController {
             safety: scenario.safety_filter(),
             recovery: (scenario.safety.mode == SafetyMode::Filter).then(|| Recovery::new(scenario)),
             soft: SoftStart::default(),
+            others_tracked: Vec::with_capacity(scenario.followers.len()),
+            others_lost: Vec::with_capacity(scenario.followers.len()),
         }
     }
 
@@ -1232,6 +1290,21 @@ impl FollowerController {
         }
         if self.last_leader_u.is_some() {
             self.last_leader_u = Some(leader);
+        }
+    }
+
+    /// The points the other robots tracked with the commands the plant applied up to this tick
+    /// and whether the plant brakes them (the measurement's `tracked` and `lost` rows but this
+    /// follower's, in the order of the `others` of the next [`Self::step`]: the leader first),
+    /// for that step: while the formation waits, a follower in formation in `filter` mode moves
+    /// out of the way of the follower farthest from its tracked point, if that is more than
+    /// 1 m. With none set it steps aside from the nearest robot instead.
+    pub fn set_others_tracked(&mut self, others: impl IntoIterator<Item = (Vector2<f64>, bool)>) {
+        self.others_tracked.clear();
+        self.others_lost.clear();
+        for (p, lost) in others {
+            self.others_tracked.push(p);
+            self.others_lost.push(lost);
         }
     }
 
@@ -1348,7 +1421,8 @@ impl FollowerController {
         // (Recovery::give_way); `reference` stays what the CSV records.
         let aimed = match &mut self.recovery {
             Some(rec) => {
-                let w = rec.give_way(q[0], &own, leader.pace, others, t);
+                let view = Others { at: others, tracked: &self.others_tracked, lost: &self.others_lost };
+                let w = rec.give_way(q[0], &own, leader.pace, &view, t);
                 Reference { pose: Pose::new(w.x, w.y, reference.pose.z), input: reference.input }
             }
             None => reference,
@@ -1673,7 +1747,7 @@ mod tests {
             let mut last = slot;
             let mut moved: f64 = 0.0;
             for _ in 0..ticks {
-                let w = rec.give_way(slot, own, pace, others, t);
+                let w = rec.give_way(slot, own, pace, &Others::measured(others), t);
                 moved = moved.max((w - last).norm());
                 last = w;
             }
@@ -1696,18 +1770,56 @@ mod tests {
         // Once the formation stops waiting the shift goes back to zero.
         let mut rec = Recovery::new(&s);
         for _ in 0..100 {
-            rec.give_way(slot, &own, 0.3, &other, t);
+            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t);
         }
         for _ in 0..50 {
-            rec.give_way(slot, &own, 1.0, &other, t);
+            rec.give_way(slot, &own, 1.0, &Others::measured(&other), t);
         }
-        assert_eq!(rec.give_way(slot, &own, 1.0, &other, t), slot);
+        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t), slot);
         // A follower that missed ticks starts again from its slot, not from a stale shift.
         for _ in 0..100 {
-            rec.give_way(slot, &own, 0.3, &other, t);
+            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t);
         }
         rec.forget();
-        assert_eq!(rec.give_way(slot, &own, 1.0, &other, t), slot);
+        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t), slot);
+    }
+
+    #[test]
+    fn a_follower_in_formation_makes_way_for_the_follower_the_formation_waits_for() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let slot = Vector2::new(0.0, 0.0);
+        let own = Pose::new(0.0, 0.0, 0.0);
+        // The leader, and a follower 4 m from the point it tracks, its way passing 0.3 m
+        // from this one: 2 m off, beyond the radius of giving way to the nearest robot.
+        let at = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, 0.3)];
+        let tracked = [Vector2::new(5.0, 5.0), Vector2::new(2.0, 0.3)];
+        // The follower keeps to the point it aims at.
+        let run = |pace: f64, lost: [bool; 2]| {
+            let mut rec = Recovery::new(&s);
+            let others = Others { at: &at, tracked: &tracked, lost: &lost };
+            let mut me = own;
+            for _ in 0..200 {
+                let w = rec.give_way(slot, &me, pace, &others, t);
+                me = Pose::new(w.x, w.y, 0.0);
+            }
+            me.xy() - slot
+        };
+        // Waiting: the aimed point moves straight away from that way until it is two robots'
+        // clearance (d_s + margin, no noise) plus MAKE_WAY_SLACK from it.
+        let clearance = s.ioaa.d_s + s.ioaa.margin + MAKE_WAY_SLACK;
+        let shift = run(0.3, [false, false]);
+        assert!((shift - Vector2::new(0.0, -(clearance - 0.3))).norm() < 1e-9, "{shift:?}");
+        // Not waiting, or the held follower lost (and nobody near): the slot itself.
+        assert_eq!(run(1.0, [false, false]), Vector2::zeros());
+        assert_eq!(run(0.3, [false, true]), Vector2::zeros());
+        // The leader is not made way for: far from its tracked point, it is not waited for.
+        let mut rec = Recovery::new(&s);
+        let ahead = [Vector2::new(-2.0, 0.3), Vector2::new(5.0, 5.0)];
+        let others =
+            Others { at: &ahead, tracked: &[Vector2::new(2.0, 0.3), Vector2::new(5.0, 5.0)], lost: &[false; 2] };
+        let w = (0..200).map(|_| rec.give_way(slot, &own, 0.3, &others, t)).last();
+        assert_eq!(w, Some(slot));
     }
 
     #[test]

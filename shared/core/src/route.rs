@@ -11,7 +11,8 @@
 //! keeps out of the disc: vertices at radius R / cos(π/SIDES) (times 1.01).
 //!
 //! Vertices inside another disc are dropped; an edge is kept when the segment misses every
-//! disc. The start may itself be inside a disc (the safety layer lets a robot come to d_s,
+//! disc. A start or goal within a disc's polygon gets two vertices of its own on the polygon's
+//! circle, either side of its bearing. The start may itself be inside a disc (the safety layer lets a robot come to d_s,
 //! closer than the planning radius): its edges ignore the discs it is in, which lets it leave
 //! them. Dijkstra on the dense graph ([`Router`], whose buffers are reused); for a handful of discs (what the sensor sees within d_l)
 //! this is tens of microseconds, and it runs only while the straight line is blocked.
@@ -103,12 +104,23 @@ impl Router {
         nodes.clear();
         nodes.extend([start, goal]);
         let scale = 1.01 / (std::f64::consts::PI / SIDES as f64).cos();
+        let corner = 0.5 * (1.0 / scale).acos();
+        let outside = |v: &Vector2<f64>| !discs.iter().any(|e| inside(*v, e));
         for d in discs {
-            for j in 0..SIDES {
-                let a = std::f64::consts::TAU * j as f64 / SIDES as f64;
-                let v = d.centre + d.radius * scale * Vector2::new(a.cos(), a.sin());
-                if !discs.iter().any(|e| inside(v, e)) {
-                    nodes.push(v);
+            let at = |a: f64| d.centre + d.radius * scale * Vector2::new(a.cos(), a.sin());
+            nodes.extend((0..SIDES).map(|j| at(std::f64::consts::TAU * j as f64 / SIDES as f64)).filter(outside));
+            // An end within the polygon: two vertices either side of its bearing, half the
+            // angle at which the polygon's radius sees the disc, so the edges between them and
+            // on to the polygon's miss the disc. Where two discs nearly touch, the polygons'
+            // vertices near the gap are inside the other disc and dropped, and a robot in the
+            // gap found its way only round the far side of a disc, or none, until it had moved
+            // on a few cm: in a gap of 1.41 m between obstacle centres (sweep seed 19720, field
+            // 88) f2 swung from −4.5 to +4.5 m/s within 0.3 s and ended up 3.3 m from its point.
+            for end in [start, goal] {
+                let r = end - d.centre;
+                if r.norm() < d.radius * scale && r.norm() > 1e-9 {
+                    let bearing = r.y.atan2(r.x);
+                    nodes.extend([at(bearing - corner), at(bearing + corner)].into_iter().filter(outside));
                 }
             }
         }
@@ -253,6 +265,27 @@ mod tests {
         assert!(r.path()[1..].windows(2).all(|w| !segment_hits(w[0], w[1], &d[0])));
         // Straight away from the centre is clear.
         assert!(clear(s, s + (s - d[0].centre), &d));
+    }
+
+    #[test]
+    fn a_start_in_the_gap_of_two_discs_goes_through_it() {
+        // Two discs 1 cm apart; the start in the gap, 1.5 cm outside the first and 2 mm inside
+        // the second (the safety layer lets a robot come to d_s, inside the planning radius);
+        // the goal beyond the gap. The polygons' vertices near the gap are inside the other
+        // disc and dropped, and the start's edges to the others go deeper into the second
+        // disc or cut the first. Without vertices either side of the start's bearing the way
+        // went round the far side of the first disc, 4.69 m against 2.22 m, and from 1 cm
+        // further in there was none.
+        let d = [disc(0.0, 0.0, 0.7), disc(1.41, 0.0, 0.7)];
+        let at = |r: f64, a: f64| Vector2::new(r * a.cos(), r * a.sin());
+        let (s, g) = (at(0.715, 0.063), Vector2::new(0.7, -2.0));
+        assert!(!clear(s, g, &d) && inside(s, &d[1]) && !inside(s, &d[0]));
+        let mut r = Router::default();
+        let l = r.shortest(s, g, &d).unwrap();
+        assert!(l < 2.25, "{l}: {:?}", r.path());
+        assert!(leaves(s, r.path()[1], &d[1]) && !segment_hits(s, r.path()[1], &d[0]));
+        assert!(path_is_clear(&r.path()[1..], &d));
+        assert!(r.shortest(at(0.705, 0.016), g, &d).is_some());
     }
 
     #[test]

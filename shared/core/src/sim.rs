@@ -24,6 +24,9 @@ pub struct Simulation {
     scans: Vec<Vec<ObstacleReading>>,
     others: Vec<Vector2<f64>>,
     rows: Vec<Row>,
+    /// The points every robot tracked at the tick before (the plant's measurement carries the
+    /// same): the rows' `desired`.
+    tracked: Vec<Vector2<f64>>,
     commands: Vec<Command>,
 }
 
@@ -58,6 +61,7 @@ impl Simulation {
             scans: vec![Vec::new(); n],
             others: Vec::with_capacity(n),
             rows: Vec::with_capacity(n),
+            tracked: Vec::with_capacity(n),
             commands: Vec::with_capacity(n),
         }
     }
@@ -96,6 +100,8 @@ impl Simulation {
             self.leader.set_tracked(self.rows[1..].iter().map(|r| r.desired));
         }
         let lo = self.leader.step(k, &z[0], &self.scans[0], others);
+        self.tracked.clear();
+        self.tracked.extend(self.rows.iter().map(|r| r.desired));
         self.rows.clear();
         self.commands.clear();
         self.rows.push(Row {
@@ -110,6 +116,8 @@ impl Simulation {
         let mut fallbacks = 0;
         for (i, f) in self.followers.iter_mut().enumerate() {
             others_of(i + 1, others);
+            let tracked = self.tracked.iter().enumerate().filter(|(j, _)| *j != i + 1);
+            f.set_others_tracked(tracked.map(|(_, p)| (*p, false)));
             let out = f.step(&z[i + 1], &lo.msg.view(i), &self.scans[i + 1], others);
             fallbacks += usize::from(out.gain_fallback);
             self.rows.push(Row {
@@ -271,6 +279,25 @@ mod tests {
                 "obstacles=[{position=[14.6902325131698,12.142239512366277]},\
                  {position=[19.623574000979726,13.208112896428732]},\
                  {position=[13.39838542281734,11.575202821290748]}]",
+            ],
+        )
+        .0;
+        assert_kept_clear_and_back(&s, false);
+    }
+
+    #[test]
+    fn a_follower_makes_way_for_the_follower_the_formation_waits_for() {
+        // Sweep seed 76717, field 39: f2 had to pass between the obstacle at (10.19, 9.35) and
+        // f1, which kept to its slot 0.6 m from f2 and in the way f2 had to take; the formation
+        // stopped for f2, f1 waited with it, and f2 stood 2.6 m from the point it tracked for
+        // the last 20 s (the field's RMS 1.50 m). f1 makes way.
+        let s = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "obstacles=[{position=[10.454936832763307,7.667584828590498]},\
+                 {position=[18.606415379510583,15.754704886964968]},\
+                 {position=[10.185747710514313,9.349177628124956]}]",
             ],
         )
         .0;
