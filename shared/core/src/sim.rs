@@ -305,6 +305,29 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_beside_its_still_point_moves_to_it() {
+        // Sweep seed 345328, field 57: the formation stopped for f1, 2.7 m from its point
+        // behind the obstacle at (13.80, 10.39); f2, making way for it, stood 0.76 m beside the
+        // point it aimed at, facing along the still reference (an equilibrium of the tracking
+        // law at v_r = 0) and in f1's way, from 21 to 35 s. Pursuit of a still point moves f2
+        // and f1 passes: every robot is back within 0.05 m of its point before 30 s.
+        let s = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "obstacles=[{position=[10.64580727694346,10.078391394465582]},\
+                 {position=[12.676555031500895,9.923426856591918]},\
+                 {position=[13.799241964699993,10.387468308684564]}]",
+            ],
+        )
+        .0;
+        assert_kept_clear_and_back(&s, false);
+        for (name, r) in &s.robots.0 {
+            assert!(r.settle_time.is_some_and(|t| t < 30.0), "{name}: {r:?}");
+        }
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);

@@ -39,7 +39,10 @@
 //! # The blend
 //! With σ = 0 (position error ≤ `near` and heading error ≤ `near_heading`) the command is the
 //! LQR's, bit for bit; with σ = 1 (twice those) it is Kanayama's; in between
-//! u = (1 − σ) u_LQR + σ u_K with σ a C¹ smoothstep of the larger normalised error.
+//! u = (1 − σ) u_LQR + σ u_K with σ a C¹ smoothstep of the larger normalised error. Far from
+//! the reference, and from a shorter distance when the reference stands still (where
+//! Kanayama's law has no lateral correction), Kanayama's law blends into pursuit
+//! ([`Blend::mix`]).
 
 use crate::angle::wrap;
 use crate::model::{Command, Pose};
@@ -132,6 +135,11 @@ pub struct Blend {
     pub near_heading: f64,
     /// Distance (m) up to which the Kanayama law is used alone (pursuit alone from twice it).
     pub far: f64,
+    /// Reference speed (m/s) below which the reference counts as still, and pursuit takes over
+    /// from `still_from` on (see [`Blend::mix`]).
+    pub still_speed: f64,
+    /// Distance (m) from which a robot with a still reference pursues it (alone from twice it).
+    pub still_from: f64,
 }
 
 /// The LQR alone within 0.05 m and 0.1 rad of the reference (0.05 m is where a follower counts
@@ -142,9 +150,17 @@ pub struct Blend {
 /// mean to 0.083 and 0.091 m, the median re-forming time from 2.3-2.7 s to 0.8 s (0.1 m and
 /// 0.2 rad gave 0.090 and 0.096 m). Fields never used to choose it: see the README's sweep
 /// table.
+///
+/// Pursuit of a still reference (below 0.1 m/s) from 0.3 m (alone from 0.6 m): on forty sweep
+/// seeds (200 fields each, two-follower and wedge, with and without noise: 160 sweeps), from
+/// 0.1 m sweeps missing a target of issue 12 were 2 (one new), fields with a follower beyond
+/// 2.8 m 10 and not back at the end 14; from 0.3 m 1, 2 and 11; without it 2, 1 and 12 (why
+/// 0.1 m did worse in the tail was not looked into). On twenty seeds never used to choose it
+/// (README: "A follower beside a still point") 1 sweep of 80 missed a target without it and
+/// none with it.
 impl Default for Blend {
     fn default() -> Self {
-        Self { near: 0.05, near_heading: 0.1, far: 1.0 }
+        Self { near: 0.05, near_heading: 0.1, far: 1.0, still_speed: 0.1, still_from: 0.3 }
     }
 }
 
@@ -156,13 +172,25 @@ impl Blend {
     }
 
     /// (1 − σ) u_lqr + σ u_far, and σ, where u_far is the Kanayama law blended into pursuit
-    /// from `far` to `2 far`; `u_lqr` unchanged when σ = 0.
+    /// from `far` to `2 far`, and for a still reference (speed 0, fading out up to
+    /// `still_speed`) from `still_from` to `2 still_from`; `u_lqr` unchanged when σ = 0.
+    ///
+    /// Why the still reference: Kanayama's lateral term is k_y v_r e_y, so with v_r = 0 the law
+    /// is v = k_x e_x, ω = k_θ sin e_θ and a robot beside its reference, facing along it, is an
+    /// equilibrium (e_x = e_θ = 0, any e_y): its convergence needs v_r ≠ 0 (the module doc).
+    /// The formation stops for a follower held back (σ* = 0, [`crate::pacing`]), so the
+    /// references of all stand still just when followers are off their points: sweep seed
+    /// 345328, field 57, f2 stood 0.76 m to the side of the point it aimed at for 15 s
+    /// (v = −0.01 m/s), its 2.9 rad heading the reference's, and f1, which the formation waited
+    /// for, behind it. Pursuit of a still point has no such equilibrium: ρ̇ = −k_x ρ cos² α.
     pub fn mix(&self, s: &Pose, r: &Reference, u_lqr: Command, g: &KanayamaGains) -> (Command, f64) {
         let w = self.weight(s, &r.pose);
         if w == 0.0 {
             return (u_lqr, 0.0);
         }
-        let p = smoothstep((s.x - r.pose.x).hypot(s.y - r.pose.y) / self.far - 1.0);
+        let rho = (s.x - r.pose.x).hypot(s.y - r.pose.y);
+        let still = 1.0 - smoothstep(r.input.x.abs() / self.still_speed);
+        let p = smoothstep(rho / self.far - 1.0).max(still * smoothstep(rho / self.still_from - 1.0));
         let u_far = if p == 0.0 {
             kanayama(s, r, g)
         } else if p == 1.0 {
@@ -359,5 +387,35 @@ mod tests {
         let mid = Pose::new(1.0 - 1.5 * b.near, 2.0, 0.3);
         let (_, w) = b.mix(&mid, &r, lqr, &g);
         assert!((w - 0.5).abs() < 1e-12, "{w}");
+        // A still reference 0.7 m off: pursuit alone, though within `far`.
+        let still = Reference { pose: r.pose, input: Command::zeros() };
+        let beside = Pose::new(1.0, 2.7, 0.3);
+        let (u, w) = b.mix(&beside, &still, lqr, &g);
+        assert_eq!(w, 1.0);
+        assert_eq!(u, pursuit(&beside, &still, &g));
+    }
+
+    #[test]
+    fn a_robot_beside_a_still_reference_reaches_it() {
+        // A formation stopped for a follower held back (sweep seed 345328, field 57): f2 stood
+        // 0.76 m beside the still point it aimed at, facing along the reference's heading,
+        // an equilibrium of the tracking law when v_r = 0.
+        let g = gains().faster(3.0);
+        let b = Blend::default();
+        let t = 0.01;
+        let r = Reference { pose: Pose::new(0.0, 0.0, 2.9), input: Command::zeros() };
+        let start = Pose::new(0.76 * 2.9f64.sin(), -0.76 * 2.9f64.cos(), 2.9);
+        let run = |mix: &dyn Fn(&Pose) -> Command| {
+            let mut s = start;
+            for _ in 0..1000 {
+                s = step(&s, &sat(mix(&s)), t);
+            }
+            (s.xy() - r.pose.xy()).norm()
+        };
+        let kanayama_alone = run(&|s| kanayama(s, &r, &g));
+        assert!(kanayama_alone > 0.75, "the tracking law alone: {kanayama_alone} m");
+        let blended = run(&|s| b.mix(s, &r, Command::zeros(), &g).0);
+        // Pursuit brings it to within `still_from` (0.3 m), where the tracking law takes over.
+        assert!(blended < 0.3, "the blend after 10 s: {blended} m");
     }
 }
