@@ -291,16 +291,11 @@ mod tests {
         // f1, which kept to its slot 0.6 m from f2 and in the way f2 had to take; the formation
         // stopped for f2, f1 waited with it, and f2 stood 2.6 m from the point it tracked for
         // the last 20 s (the field's RMS 1.50 m). f1 makes way.
-        let s = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "obstacles=[{position=[10.454936832763307,7.667584828590498]},\
-                 {position=[18.606415379510583,15.754704886964968]},\
-                 {position=[10.185747710514313,9.349177628124956]}]",
-            ],
-        )
-        .0;
+        let s = part1_field(
+            "{position=[10.454936832763307,7.667584828590498]},\
+             {position=[18.606415379510583,15.754704886964968]},\
+             {position=[10.185747710514313,9.349177628124956]}",
+        );
         assert_kept_clear_and_back(&s, false);
     }
 
@@ -311,16 +306,11 @@ mod tests {
         // point it aimed at, facing along the still reference (an equilibrium of the tracking
         // law at v_r = 0) and in f1's way, from 21 to 35 s. Pursuit of a still point moves f2
         // and f1 passes: every robot is back within 0.05 m of its point before 30 s.
-        let s = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "obstacles=[{position=[10.64580727694346,10.078391394465582]},\
-                 {position=[12.676555031500895,9.923426856591918]},\
-                 {position=[13.799241964699993,10.387468308684564]}]",
-            ],
-        )
-        .0;
+        let s = part1_field(
+            "{position=[10.64580727694346,10.078391394465582]},\
+             {position=[12.676555031500895,9.923426856591918]},\
+             {position=[13.799241964699993,10.387468308684564]}",
+        );
         assert_kept_clear_and_back(&s, false);
         for (name, r) in &s.robots.0 {
             assert!(r.settle_time.is_some_and(|t| t < 30.0), "{name}: {r:?}");
