@@ -12,10 +12,11 @@
 //!
 //! Vertices inside another disc are dropped; an edge is kept when the segment misses every
 //! disc. A start or goal within a disc's polygon gets two vertices of its own on the polygon's
-//! circle, either side of its bearing. The start may itself be inside a disc (the safety layer lets a robot come to d_s,
-//! closer than the planning radius): its edges ignore the discs it is in, which lets it leave
-//! them. Dijkstra on the dense graph ([`Router`], whose buffers are reused); for a handful of discs (what the sensor sees within d_l)
-//! this is tens of microseconds, and it runs only while the straight line is blocked.
+//! circle, either side of its bearing. The start may itself be inside a disc (the safety layer
+//! lets a robot come to d_s, closer than the planning radius): its edges ignore the discs it
+//! is in, which lets it leave them. Dijkstra on the dense graph ([`Router`], whose buffers are
+//! reused); for a handful of discs (what the sensor sees within d_l) this is tens of
+//! microseconds, and it runs only while the straight line is blocked.
 
 use crate::safe_slot::Disc;
 use nalgebra::Vector2;

@@ -94,14 +94,15 @@ impl Simulation {
             out.extend(z.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, p)| p.xy()));
         };
         others_of(0, others);
-        // The points the followers tracked with the commands applied from k−1 to k (the
-        // plant's measurement carries the same).
-        if self.rows.len() > 1 {
-            self.leader.set_tracked(self.rows[1..].iter().map(|r| r.desired));
-        }
-        let lo = self.leader.step(k, &z[0], &self.scans[0], others);
+        // The points the robots tracked with the commands applied from k−1 to k (the plant's
+        // measurement carries the same): the leader gets the followers', each follower the
+        // others'.
         self.tracked.clear();
         self.tracked.extend(self.rows.iter().map(|r| r.desired));
+        if self.tracked.len() > 1 {
+            self.leader.set_tracked(self.tracked[1..].iter().copied());
+        }
+        let lo = self.leader.step(k, &z[0], &self.scans[0], others);
         self.rows.clear();
         self.commands.clear();
         self.rows.push(Row {
