@@ -648,6 +648,8 @@ struct MakeWay {
     clearance: f64,
     /// The reference's move now.
     shift: Vector2<f64>,
+    /// The way nearest the robot ([`Self::target_nearest`]).
+    nearest: Vec<Vector2<f64>>,
 }
 
 impl MakeWay {
@@ -659,6 +661,7 @@ impl MakeWay {
             radius: io.d_s + io.margin,
             clearance: io.d_s + io.margin + scenario.noise_margin() + MAKE_WAY_SLACK,
             shift: Vector2::zeros(),
+            nearest: Vec::new(),
         }
     }
 
@@ -690,6 +693,33 @@ impl MakeWay {
         self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
         self.router.shortest(from, to, &self.discs)?;
         Some(out_of_the_way(me, self.router.path(), self.clearance, self.shift))
+    }
+
+    /// As [`Self::target`], for the way (of those of the robots going from `.0` to `.1` in
+    /// `ways`) that passes nearest `me`: the one it stands in, if any.
+    fn target_nearest(
+        &mut self,
+        me: Vector2<f64>,
+        ways: impl Iterator<Item = (Vector2<f64>, Vector2<f64>)>,
+        obstacles: impl Iterator<Item = Vector2<f64>>,
+    ) -> Option<Vector2<f64>> {
+        let radius = self.radius;
+        self.discs.clear();
+        self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
+        let mut best: Option<f64> = None;
+        for (from, to) in ways {
+            if self.router.shortest(from, to, &self.discs).is_none() {
+                continue;
+            }
+            let Some(c) = crate::route::nearest_on(self.router.path(), me) else { continue };
+            let d = (me - c).norm();
+            if best.is_none_or(|b| d < b) {
+                best = Some(d);
+                self.nearest.clear();
+                self.nearest.extend_from_slice(self.router.path());
+            }
+        }
+        best.map(|_| out_of_the_way(me, &self.nearest, self.clearance, self.shift))
     }
 
     /// The move, taken toward `target` at [`GIVE_WAY_RATE`].
@@ -837,14 +867,14 @@ impl Recovery {
         self.make_way.shift = Vector2::zeros();
     }
 
-    /// The point this follower aims at: its tracked point `p` shifted while the formation
-    /// waits (`pace` below [`GIVE_WAY_BELOW`]) and this follower is within [`GIVE_WAY_FROM`] of
-    /// the point it aims at; the shift moves toward what is wanted (or back to zero) at
-    /// [`GIVE_WAY_RATE`]. Wanted is, if another follower is more than [`GIVE_WAY_FROM`] from
-    /// the point it tracks (`others`' tracked points), the move out of that follower's way
-    /// (the farthest one's) round the obstacles this one sees, as the leader makes way
-    /// ([`MakeWay`]); else up to [`GIVE_WAY`] away from the nearest other robot within
-    /// `yield_radius`.
+    /// The point this follower aims at: its tracked point `p` shifted while this follower is
+    /// within [`GIVE_WAY_FROM`] of the point it aims at; the shift moves toward what is wanted
+    /// (or back to zero) at [`GIVE_WAY_RATE`]. Wanted is, if other followers are more than
+    /// [`GIVE_WAY_FROM`] from the points they track (`others`' tracked points), the move out of
+    /// the way of the one whose way round the obstacles this one sees passes nearest it, as
+    /// the leader makes way ([`MakeWay::target_nearest`]); else, while the formation waits
+    /// (`pace` below [`GIVE_WAY_BELOW`]), up to [`GIVE_WAY`] away from the nearest other robot
+    /// within `yield_radius`.
     ///
     /// The pacing slows the whole formation for a follower held back, and so the followers
     /// that hold it: wedge + noise seed 8642 field 98, f6 stood 0.75 m behind f7, which kept
@@ -859,18 +889,31 @@ impl Recovery {
     /// follower waited for, on twenty sweep seeds never used to tune (80 sweeps of 200 fields,
     /// two-follower and wedge, with and without noise; with the corner vertices of
     /// [`crate::route`]) sweeps missing a target went from 6 to 1, fields not back at the end
-    /// from 11 to 7. The deviation this costs is counted: the CSV's `x_d, y_d` stay the tracked
-    /// point, not the shifted one.
+    /// from 11 to 7. That was for the follower farthest from its point, and only while the
+    /// formation waited (σ below 0.6, a follower about 1.7 m off): a follower 1.1-1.7 m from
+    /// its point, which slid round the far side of an obstacle, stood 2 s behind one in
+    /// formation 0.72 m from it in the only way left, while the formation still moved at σ =
+    /// 0.6-0.9, then went round the other side, 3.07 m from its point (wedge + noise sweep
+    /// seed 47004, field 60). Made way for at any pace, the held follower whose way passes
+    /// nearest: every follower within 2.2 m of its point there (README, "Making way at any
+    /// pace").
+    /// The deviation this costs is counted: the CSV's `x_d, y_d` stay the tracked point, not
+    /// the shifted one.
     fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &Others<'_>, t: f64) -> Vector2<f64> {
         let from = own.xy();
         let mut target = Vector2::zeros();
-        if pace < GIVE_WAY_BELOW && (from - p - self.make_way.shift).norm() < GIVE_WAY_FROM {
-            // The follower the formation waits for (not the leader, the first of the others).
-            let tracked = followers(others.tracked).iter().copied();
-            let held = most_held(tracked, followers(others.at), followers(others.lost)).filter(|h| h.2 > GIVE_WAY_FROM);
+        if (from - p - self.make_way.shift).norm() < GIVE_WAY_FROM {
+            let lost = followers(others.lost);
+            let held = followers(others.tracked)
+                .iter()
+                .zip(followers(others.at))
+                .enumerate()
+                .filter(|(i, (d, q))| !lost.get(*i).copied().unwrap_or(false) && (*q - *d).norm() > GIVE_WAY_FROM)
+                .map(|(_, (d, q))| (*q, *d));
             let obstacles = self.discs.iter().map(|d| d.centre);
-            target = match held.and_then(|(q, d, _)| self.make_way.target(from, (q, d), obstacles)) {
+            target = match self.make_way.target_nearest(from, held, obstacles) {
                 Some(out) => out,
+                None if pace >= GIVE_WAY_BELOW => target,
                 None => others
                     .at
                     .iter()
@@ -1785,7 +1828,7 @@ mod tests {
     }
 
     #[test]
-    fn a_follower_in_formation_makes_way_for_the_follower_the_formation_waits_for() {
+    fn a_follower_in_formation_makes_way_for_a_follower_held_behind_it() {
         let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
         let t = s.period;
         let slot = Vector2::new(0.0, 0.0);
@@ -1805,14 +1848,28 @@ mod tests {
             }
             me.xy() - slot
         };
-        // Waiting: the aimed point moves straight away from that way until it is two robots'
-        // clearance (d_s + margin, no noise) plus MAKE_WAY_SLACK from it.
+        // The aimed point moves straight away from that way until it is two robots'
+        // clearance (d_s + margin, no noise) plus MAKE_WAY_SLACK from it, whether the
+        // formation waits or not.
         let clearance = s.ioaa.d_s + s.ioaa.margin + MAKE_WAY_SLACK;
         let shift = run(0.3, [false, false]);
         assert!((shift - Vector2::new(0.0, -(clearance - 0.3))).norm() < 1e-9, "{shift:?}");
-        // Not waiting, or the held follower lost (and nobody near): the slot itself.
-        assert_eq!(run(1.0, [false, false]), Vector2::zeros());
+        assert_eq!(run(1.0, [false, false]), shift);
+        // The held follower lost (and nobody near): the slot itself.
         assert_eq!(run(0.3, [false, true]), Vector2::zeros());
+        assert_eq!(run(1.0, [false, true]), Vector2::zeros());
+        // Two held followers: the one farther from its point (6 m) passes 3 m off, the
+        // nearer one's way is the one this follower stands in, and it is made way for.
+        let at = [Vector2::new(5.0, 5.0), Vector2::new(-3.0, 3.0), Vector2::new(-2.0, 0.3)];
+        let tracked = [Vector2::new(5.0, 5.0), Vector2::new(3.0, 3.0), Vector2::new(2.0, 0.3)];
+        let mut rec = Recovery::new(&s);
+        let others = Others { at: &at, tracked: &tracked, lost: &[false; 3] };
+        let mut me = own;
+        for _ in 0..200 {
+            let w = rec.give_way(slot, &me, 1.0, &others, t);
+            me = Pose::new(w.x, w.y, 0.0);
+        }
+        assert!((me.xy() - slot - shift).norm() < 1e-9, "{me:?}");
         // The leader is not made way for: far from its tracked point, it is not waited for.
         let mut rec = Recovery::new(&s);
         let ahead = [Vector2::new(-2.0, 0.3), Vector2::new(5.0, 5.0)];

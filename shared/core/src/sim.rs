@@ -319,6 +319,35 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_in_formation_makes_way_while_the_formation_still_moves() {
+        // Wedge + noise sweep seed 47004, field 60: f3, in the pocket between three obstacles
+        // while the point it tracked slid round the west side of the one at (1.23, 11.66),
+        // stood 1.1-1.7 m from that point behind f5, in formation 0.72 m away in the pocket's
+        // mouth, for 2 s while the formation still moved at σ = 0.6-0.9 (followers made way
+        // only below 0.6, and for the follower farthest from its point); then it went round the
+        // east side at 5 m/s, 3.07 m from its point. Followers make way at any pace for the
+        // held follower whose way they stand in: every follower stays within 3 m of its point.
+        let s = Scenario::load(
+            "branch-b1",
+            &[
+                "duration=40".into(),
+                "noise.enabled=true".into(),
+                "obstacles=[{position=[3.032975071240183,11.852537630734107]},\
+                 {position=[2.208658313782309,12.448931732917636]},\
+                 {position=[1.2307196268047074,11.655430107666273]}]"
+                    .into(),
+            ],
+        )
+        .and_then(|s| s.with_wedge(8))
+        .unwrap_or_else(|e| panic!("{e}"));
+        let summary = Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert_kept_clear_and_back(&summary, false);
+        for (name, r) in summary.robots.0.iter().skip(1) {
+            assert!(r.max_deviation < 3.0, "{name}: {r:?}");
+        }
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);
