@@ -201,6 +201,14 @@ mod tests {
         run("paper-part1", &["duration=40", &format!("obstacles=[{positions}]")]).0
     }
 
+    /// A 40 s run of an eight-follower wedge on the branch-b1 path with noise (as `formation
+    /// sweep --scenario branch-b1 --wedge 8 --noise`) among the obstacles at `positions`.
+    fn wedge_noise_field(positions: &str) -> Summary {
+        let set = ["duration=40".into(), "noise.enabled=true".into(), format!("obstacles=[{positions}]")];
+        let s = Scenario::load("branch-b1", &set).and_then(|s| s.with_wedge(8)).unwrap_or_else(|e| panic!("{e}"));
+        Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"))
+    }
+
     /// Every robot kept d_s from every obstacle and robot and ended within 0.05 m of its slot;
     /// every follower (and the leader too if `leader`) was never 5 m or more from it.
     fn assert_kept_clear_and_back(s: &Summary, leader: bool) {
@@ -249,20 +257,11 @@ mod tests {
         // Wedge + noise sweep seed 59595, field 26: the leader, held against an obstacle 0.5-3 m
         // from its reference (short of LEADER_ROUTE_FROM), stood there for 17 s and its
         // followers were not back at the end. Held still for LEADER_STUCK_AFTER, it goes round.
-        let s = Scenario::load(
-            "branch-b1",
-            &[
-                "duration=40".into(),
-                "noise.enabled=true".into(),
-                "obstacles=[{position=[1.1007401506221948,22.208262877413034]},\
-                 {position=[2.8915447020110996,21.737427494398965]},\
-                 {position=[2.816011712298781,11.980339968209456]}]"
-                    .into(),
-            ],
-        )
-        .and_then(|s| s.with_wedge(8))
-        .unwrap_or_else(|e| panic!("{e}"));
-        let summary = Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        let summary = wedge_noise_field(
+            "{position=[1.1007401506221948,22.208262877413034]},\
+             {position=[2.8915447020110996,21.737427494398965]},\
+             {position=[2.816011712298781,11.980339968209456]}",
+        );
         assert_kept_clear_and_back(&summary, false);
         assert!(robot(&summary, "leader").max_deviation < 1.5, "{:?}", robot(&summary, "leader"));
     }
@@ -327,20 +326,11 @@ mod tests {
         // only below 0.6, and for the follower farthest from its point); then it went round the
         // east side at 5 m/s, 3.07 m from its point. Followers make way at any pace for the
         // held follower whose way they stand in: every follower stays within 3 m of its point.
-        let s = Scenario::load(
-            "branch-b1",
-            &[
-                "duration=40".into(),
-                "noise.enabled=true".into(),
-                "obstacles=[{position=[3.032975071240183,11.852537630734107]},\
-                 {position=[2.208658313782309,12.448931732917636]},\
-                 {position=[1.2307196268047074,11.655430107666273]}]"
-                    .into(),
-            ],
-        )
-        .and_then(|s| s.with_wedge(8))
-        .unwrap_or_else(|e| panic!("{e}"));
-        let summary = Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        let summary = wedge_noise_field(
+            "{position=[3.032975071240183,11.852537630734107]},\
+             {position=[2.208658313782309,12.448931732917636]},\
+             {position=[1.2307196268047074,11.655430107666273]}",
+        );
         assert_kept_clear_and_back(&summary, false);
         for (name, r) in summary.robots.0.iter().skip(1) {
             assert!(r.max_deviation < 3.0, "{name}: {r:?}");
