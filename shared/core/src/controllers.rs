@@ -675,28 +675,14 @@ impl MakeWay {
         obstacles: impl Iterator<Item = Vector2<f64>>,
         t: f64,
     ) -> Vector2<f64> {
-        let target = held.and_then(|h| self.target(me, h, obstacles)).unwrap_or_else(Vector2::zeros);
+        let target = self.target_nearest(me, held.into_iter(), obstacles).unwrap_or_else(Vector2::zeros);
         self.move_to(target, t)
     }
 
-    /// The move wanted for a robot at `me` out of the way of a robot going from `held.0` to
-    /// `held.1` round the `obstacles` (centres) ([`out_of_the_way`] of the move so far), or
-    /// `None` when the obstacles close its way off.
-    fn target(
-        &mut self,
-        me: Vector2<f64>,
-        (from, to): (Vector2<f64>, Vector2<f64>),
-        obstacles: impl Iterator<Item = Vector2<f64>>,
-    ) -> Option<Vector2<f64>> {
-        let radius = self.radius;
-        self.discs.clear();
-        self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
-        self.router.shortest(from, to, &self.discs)?;
-        Some(out_of_the_way(me, self.router.path(), self.clearance, self.shift))
-    }
-
-    /// As [`Self::target`], for the way (of those of the robots going from `.0` to `.1` in
-    /// `ways`) that passes nearest `me`: the one it stands in, if any.
+    /// The move wanted for a robot at `me` out of the way (round the `obstacles`, centres)
+    /// of one of the robots going from `.0` to `.1` in `ways`: the way that passes nearest
+    /// `me`, the one it stands in if any ([`out_of_the_way`] of the move so far). `None` when
+    /// the obstacles close every way off.
     fn target_nearest(
         &mut self,
         me: Vector2<f64>,
@@ -711,8 +697,7 @@ impl MakeWay {
             if self.router.shortest(from, to, &self.discs).is_none() {
                 continue;
             }
-            let Some(c) = crate::route::nearest_on(self.router.path(), me) else { continue };
-            let d = (me - c).norm();
+            let d = crate::route::nearest_on(self.router.path(), me).map_or(f64::INFINITY, |c| (me - c).norm());
             if best.is_none_or(|b| d < b) {
                 best = Some(d);
                 self.nearest.clear();
