@@ -338,6 +338,51 @@ mod tests {
     }
 
     #[test]
+    fn two_followers_in_each_others_way_let_the_one_farther_back_go_first() {
+        // Two-follower sweep seed 298914, field 148: the leader backed up beside a wall of three
+        // overlapping obstacles; f2's point slid round the far side of the wall while f2 stood
+        // at its north-east end, 0.6 m from f1, whose own point lay beyond f2. Each was more
+        // than 1 m from its point and in the other's way, so neither made way; they stood
+        // 1.5 s, until f1 drifted within 1 m of its point, and f2 went round at 5 m/s, 3.38 m
+        // from its point. f1 stands aside for f2, held farther back.
+        let s = part1_field(
+            "{position=[13.300970832651977,12.854366945098182]},\
+             {position=[13.837244093120553,11.653427967127447]},\
+             {position=[14.085205729601043,10.619661738869395]}",
+        );
+        assert_kept_clear_and_back(&s, false);
+        for f in ["f1", "f2"] {
+            assert!(robot(&s, f).max_deviation < 3.0, "{f}: {:?}", robot(&s, f));
+        }
+    }
+
+    #[test]
+    fn two_followers_each_in_the_others_way_do_not_wait_for_each_other_for_good() {
+        // Two-follower sweep seed 944754 with noise, field 190 (a seed run only after stand
+        // aside was written): both followers came round the east side of three obstacles, f1
+        // (2.9 m from its point, to the north-west) south of f2 (2.1 m from its point, to the
+        // west), each one's way round through the other. Neither was in formation, so neither
+        // made way; the formation stopped for them and they stood, the safety layer holding
+        // each short of the other, from 20 s to the end: f1 3.43 m from its point at 40 s.
+        // f2, held less far back, stands aside for f1, and both are back.
+        let s = run(
+            "paper-part1",
+            &[
+                "duration=40",
+                "noise.enabled=true",
+                "obstacles=[{position=[13.448101169301626,9.83817261015775]},\
+                 {position=[12.564849541415816,10.783180484630751]},\
+                 {position=[10.896065504066385,9.881403653647835]}]",
+            ],
+        )
+        .0;
+        assert_kept_clear_and_back(&s, false);
+        for f in ["f1", "f2"] {
+            assert!(robot(&s, f).max_deviation < 3.0, "{f}: {:?}", robot(&s, f));
+        }
+    }
+
+    #[test]
     fn part2_recovers_after_the_switch() {
         let (s, _) = run("paper-part2", &[]);
         assert_eq!(s.corrective.len(), 1);
