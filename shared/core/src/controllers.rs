@@ -914,7 +914,8 @@ impl Recovery {
 
     /// The point this follower aims at. A follower [`GIVE_WAY_FROM`] or more from its tracked
     /// point `p` (or standing aside at the last tick) stands aside for a follower held farther
-    /// back if there is one in its way ([`Self::stand_aside`], [`Aim::Stand`]). Else its
+    /// back if there is one in its way ([`Self::stand_aside`], [`Aim::Stand`]; the shift of
+    /// making way is kept as it was meanwhile). Else its
     /// tracked point shifted while this follower is within [`GIVE_WAY_FROM`] of the point it
     /// aims at ([`Aim::Track`]); the shift moves toward what is wanted
     /// (or back to zero) at [`GIVE_WAY_RATE`]. Wanted is, if other followers are more than
@@ -1993,11 +1994,11 @@ mod tests {
             assert_eq!(rec.give_way(slot, &own, 1.0, &others, t), Aim::Track(slot));
         }
         // A way that passes beyond two robots' clearance plus STAND_ASIDE_RANGE: no standing.
-        let far = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, -0.1)];
-        let tracked_far = [Vector2::new(5.0, 5.0), Vector2::new(2.0, -0.1)];
+        let far = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, 0.1)];
+        let tracked_far = [Vector2::new(5.0, 5.0), Vector2::new(2.0, 0.1)];
         let mut rec = Recovery::new(&s);
         let others = Others { at: &far, tracked: &tracked_far, lost: &[false; 2] };
-        assert!(1.1 > clearance + STAND_ASIDE_RANGE);
+        assert!(1.3 > clearance + STAND_ASIDE_RANGE + 0.1);
         assert_eq!(rec.give_way(slot, &own, 1.0, &others, t), Aim::Track(slot));
     }
 
