@@ -532,6 +532,13 @@ struct Recovery {
     /// one gives way.
     make_way: MakeWay,
     yield_radius: f64,
+    /// Whether it stood aside at the last tick ([`Self::stand_aside`]).
+    standing: bool,
+    /// For whom it stands or stood aside last, while that one is held ([`Self::stand_aside`]).
+    stood: Option<Standing>,
+    /// The followers it stood aside for until they stopped getting nearer their points: not
+    /// stood aside for again until back within [`GIVE_WAY_FROM`] of them or lost.
+    refused: Vec<usize>,
     /// ψ, the heading of the formation frame the slot is laid out in at the last tick
     /// ([`Recovery::frame`]).
     frame: Option<(f64, f64)>,
@@ -689,22 +696,34 @@ impl MakeWay {
         ways: impl Iterator<Item = (Vector2<f64>, Vector2<f64>)>,
         obstacles: impl Iterator<Item = Vector2<f64>>,
     ) -> Option<Vector2<f64>> {
+        self.nearest_way(me, ways.map(|(from, to)| ((), from, to)), obstacles)?;
+        Some(out_of_the_way(me, &self.nearest, self.clearance, self.shift))
+    }
+
+    /// Finds, of the ways of the robots going from `.1` to `.2` in `ways` round the
+    /// `obstacles` (centres), the one that passes nearest `me`, keeps it in `self.nearest` and
+    /// gives its distance from `me` (infinite if its nearest point cannot be found), its
+    /// robot's `.0` and its length. `None` when there is no way.
+    fn nearest_way<K>(
+        &mut self,
+        me: Vector2<f64>,
+        ways: impl Iterator<Item = (K, Vector2<f64>, Vector2<f64>)>,
+        obstacles: impl Iterator<Item = Vector2<f64>>,
+    ) -> Option<(f64, K, f64)> {
         let radius = self.radius;
         self.discs.clear();
         self.discs.extend(obstacles.map(|centre| Disc { centre, radius }));
-        let mut best: Option<f64> = None;
-        for (from, to) in ways {
-            if self.router.shortest(from, to, &self.discs).is_none() {
-                continue;
-            }
+        let mut best: Option<(f64, K, f64)> = None;
+        for (key, from, to) in ways {
+            let Some(length) = self.router.shortest(from, to, &self.discs) else { continue };
             let d = crate::route::nearest_on(self.router.path(), me).map_or(f64::INFINITY, |c| (me - c).norm());
-            if best.is_none_or(|b| d < b) {
-                best = Some(d);
+            if best.as_ref().is_none_or(|b| d < b.0) {
+                best = Some((d, key, length));
                 self.nearest.clear();
                 self.nearest.extend_from_slice(self.router.path());
             }
         }
-        best.map(|_| out_of_the_way(me, &self.nearest, self.clearance, self.shift))
+        best
     }
 
     /// The move, taken toward `target` at [`GIVE_WAY_RATE`].
@@ -775,6 +794,58 @@ const GIVE_WAY_FROM: f64 = 1.0;
 /// How fast (m/s) the shift of the aimed point moves when giving way begins or ends.
 const GIVE_WAY_RATE: f64 = 1.0;
 
+/// A follower not in formation stands aside for one held farther back by more than this (m)
+/// ([`Recovery::stand_aside`]); the margin keeps two such followers from taking turns.
+const STAND_ASIDE_MARGIN: f64 = 0.5;
+
+/// How much farther (m) than two robots' clearance the way of the follower held farther back
+/// may pass for a follower to stand aside for it ([`Recovery::stand_aside`]): once out to the
+/// clearance it stays there, not back into the way.
+const STAND_ASIDE_RANGE: f64 = 0.3;
+
+/// A follower standing aside stops standing for one whose way round the obstacles has not got
+/// shorter by [`STAND_ASIDE_PROGRESS`] for this long (s) ([`Recovery::stand_aside`]).
+const STAND_ASIDE_PATIENCE: f64 = 2.0;
+
+/// How much (m) the way of the follower stood aside for must get shorter than it has been, for
+/// the one standing aside to keep standing ([`STAND_ASIDE_PATIENCE`]).
+const STAND_ASIDE_PROGRESS: f64 = 0.2;
+
+/// A follower standing aside stops standing for one whose way round the obstacles has got
+/// longer by this (m) than it has been: its point is going away, not it coming
+/// ([`Recovery::stand_aside`]).
+const STAND_ASIDE_SLACK: f64 = 0.5;
+
+/// For whom a follower stands aside ([`Recovery::stand_aside`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Standing {
+    /// The follower stood aside for (its index among the followers).
+    who: usize,
+    /// The shortest its way round the obstacles has been (m) while this one stood.
+    shortest: f64,
+    /// How long (s) that has not got shorter by [`STAND_ASIDE_PROGRESS`].
+    idle: f64,
+}
+
+/// What a follower in `filter` mode aims at ([`Recovery::give_way`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Aim {
+    /// Its tracked point, shifted while it makes way, moving as the reference does.
+    Track(Vector2<f64>),
+    /// A point where it stands still, aside from the way of a follower held farther back.
+    Stand(Vector2<f64>),
+}
+
+#[cfg(test)]
+impl Aim {
+    /// The point aimed at, either way.
+    fn point(self) -> Vector2<f64> {
+        match self {
+            Self::Track(p) | Self::Stand(p) => p,
+        }
+    }
+}
+
 /// The tracking-law gains matching the LQR gain at the leader's initial speed on a straight
 /// line ([`KanayamaGains::matching`]).
 fn matching_gains(scenario: &Scenario) -> KanayamaGains {
@@ -817,6 +888,25 @@ impl<'a> Others<'a> {
     }
 }
 
+impl Others<'_> {
+    /// The ways (from where they are to the points they track) of the followers more than
+    /// `beyond` (m) from their tracked points and not lost.
+    fn held_beyond(&self, beyond: f64) -> impl Iterator<Item = (Vector2<f64>, Vector2<f64>)> + '_ {
+        self.held_beyond_by_index(beyond).map(|(_, q, d)| (q, d))
+    }
+
+    /// [`Self::held_beyond`] with each follower's index among the followers.
+    fn held_beyond_by_index(&self, beyond: f64) -> impl Iterator<Item = (usize, Vector2<f64>, Vector2<f64>)> + '_ {
+        let lost = followers(self.lost);
+        followers(self.tracked)
+            .iter()
+            .zip(followers(self.at))
+            .enumerate()
+            .filter(move |(i, (d, q))| !lost.get(*i).copied().unwrap_or(false) && (*q - *d).norm() > beyond)
+            .map(|(i, (d, q))| (i, *q, *d))
+    }
+}
+
 /// The followers' rows of an [`Others`] list: all but its first, the leader's.
 fn followers<T>(rows: &[T]) -> &[T] {
     rows.get(1..).unwrap_or(&[])
@@ -840,6 +930,9 @@ impl Recovery {
             frame: None,
             make_way: MakeWay::new(scenario),
             yield_radius: io.d_s + scenario.noise_margin() + GIVE_WAY_RANGE,
+            standing: false,
+            stood: None,
+            refused: Vec::new(),
         }
     }
 
@@ -850,10 +943,17 @@ impl Recovery {
         self.heading = None;
         self.frame = None;
         self.make_way.shift = Vector2::zeros();
+        self.standing = false;
+        self.stood = None;
+        self.refused.clear();
     }
 
-    /// The point this follower aims at: its tracked point `p` shifted while this follower is
-    /// within [`GIVE_WAY_FROM`] of the point it aims at; the shift moves toward what is wanted
+    /// The point this follower aims at. A follower [`GIVE_WAY_FROM`] or more from its tracked
+    /// point `p` (or standing aside at the last tick) stands aside for a follower held farther
+    /// back if there is one in its way ([`Self::stand_aside`], [`Aim::Stand`]; the shift of
+    /// making way is kept as it was meanwhile). Else its
+    /// tracked point shifted while this follower is within [`GIVE_WAY_FROM`] of the point it
+    /// aims at ([`Aim::Track`]); the shift moves toward what is wanted
     /// (or back to zero) at [`GIVE_WAY_RATE`]. Wanted is, if other followers are more than
     /// [`GIVE_WAY_FROM`] from the points they track (`others`' tracked points), the move out of
     /// the way of the one whose way round the obstacles this one sees passes nearest it, as
@@ -884,17 +984,17 @@ impl Recovery {
     /// pace").
     /// The deviation this costs is counted: the CSV's `x_d, y_d` stay the tracked point, not
     /// the shifted one.
-    fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &Others<'_>, t: f64) -> Vector2<f64> {
+    fn give_way(&mut self, p: Vector2<f64>, own: &Pose, pace: f64, others: &Others<'_>, t: f64) -> Aim {
         let from = own.xy();
         let mut target = Vector2::zeros();
+        let mine = (from - p).norm();
+        let aside = if self.standing || mine >= GIVE_WAY_FROM { self.stand_aside(from, mine, others, t) } else { None };
+        self.standing = aside.is_some();
+        if let Some(aside) = aside {
+            return Aim::Stand(aside);
+        }
         if (from - p - self.make_way.shift).norm() < GIVE_WAY_FROM {
-            let lost = followers(others.lost);
-            let held = followers(others.tracked)
-                .iter()
-                .zip(followers(others.at))
-                .enumerate()
-                .filter(|(i, (d, q))| !lost.get(*i).copied().unwrap_or(false) && (*q - *d).norm() > GIVE_WAY_FROM)
-                .map(|(_, (d, q))| (*q, *d));
+            let held = others.held_beyond(GIVE_WAY_FROM);
             let obstacles = self.discs.iter().map(|d| d.centre);
             target = match self.make_way.target_nearest(from, held, obstacles) {
                 Some(out) => out,
@@ -908,7 +1008,73 @@ impl Recovery {
                     .map_or(target, |(c, d)| (from - c) / d.max(1e-9) * GIVE_WAY),
             };
         }
-        p + self.make_way.move_to(target, t)
+        Aim::Track(p + self.make_way.move_to(target, t))
+    }
+
+    /// Where a follower at `from`, `mine` (m) from the point it tracks and more than
+    /// [`GIVE_WAY_FROM`], stands aside for another follower held farther back: one more than
+    /// [`STAND_ASIDE_MARGIN`] farther from its own tracked point (and not lost) whose way round
+    /// the obstacles passes within two robots' clearance plus [`STAND_ASIDE_RANGE`] of it
+    /// (the nearest such way, [`MakeWay::nearest_way`]). It stands there, moved out to that
+    /// clearance where it is closer ([`out_of_the_way`]). `None`: nobody to stand aside for.
+    ///
+    /// A follower in formation makes way by moving the point it aims at ([`Self::give_way`]),
+    /// and so itself, which is at that point. One not at its point hardly moves that way.
+    /// Two-follower sweep seed 298914, field 148: f1 stood 0.6 m from f2, 1.0-1.1 m from its
+    /// point, which lay beyond f2; f2's point slid round the far side of a wall of three
+    /// obstacles, and f2's way round it passed between f1 and the wall, 0.2 m too close to f1.
+    /// f1's shift grew toward it at [`GIVE_WAY_RATE`] and moved the point beyond f2, but f1
+    /// itself went from 0.58 to only 0.74 m from that way in 1.5 s; then f2 went round at
+    /// 5 m/s, 3.38 m from its point. Standing aside, f1 backs out of the way and f2 goes
+    /// round the near side, 2.67 m at most from its point. The one farther off goes first.
+    /// Two followers neither of which is in formation can also wait for each other for good:
+    /// two-follower + noise seed 944754, field 190 (a seed drawn after this was written), f1
+    /// 2.9 m and f2 2.1 m from their points, each one's way round three obstacles through the
+    /// other, stood from 20 s to the end with the formation stopped for them (f1 3.43 m off at
+    /// 40 s, the field's RMS 1.99 m); with f2 standing aside both are back.
+    ///
+    /// It stands only while the one it stands for gets nearer its point: once that one's way
+    /// round the obstacles has not got [`STAND_ASIDE_PROGRESS`] shorter than it has been for
+    /// [`STAND_ASIDE_PATIENCE`] of standing, or has got [`STAND_ASIDE_SLACK`] longer, this
+    /// follower tracks its point again and does not stand aside for that one until it is back
+    /// within [`GIVE_WAY_FROM`] of its own point.
+    /// Standing for good has its own way to stall the formation: two-follower + noise seed
+    /// 67006, field 156, f1 stood aside for f2 for the last 14 s while f2 was held by a leader
+    /// boxed in itself, and stood in the leader's way (the leader 3.47 m from its reference
+    /// at the end, the field's RMS 1.21 m). README, "Standing aside", has the sweeps.
+    fn stand_aside(&mut self, from: Vector2<f64>, mine: f64, others: &Others<'_>, t: f64) -> Option<Vector2<f64>> {
+        let held_now = |i: usize| others.held_beyond_by_index(GIVE_WAY_FROM).any(|(j, _, _)| j == i);
+        self.refused.retain(|&i| held_now(i));
+        if self.stood.is_some_and(|s| !held_now(s.who)) {
+            self.stood = None;
+        }
+        let refused = &self.refused;
+        let held = others
+            .held_beyond_by_index((mine + STAND_ASIDE_MARGIN).max(GIVE_WAY_FROM))
+            .filter(|(i, _, _)| !refused.contains(i));
+        let obstacles = self.discs.iter().map(|d| d.centre);
+        let (d, who, length) = self.make_way.nearest_way(from, held, obstacles)?;
+        let clearance = self.make_way.clearance;
+        if d >= clearance + STAND_ASIDE_RANGE {
+            return None;
+        }
+        match &mut self.stood {
+            Some(s) if s.who == who => {
+                if length < s.shortest - STAND_ASIDE_PROGRESS {
+                    s.shortest = length;
+                    s.idle = 0.0;
+                } else {
+                    s.idle += t;
+                }
+                if s.idle > STAND_ASIDE_PATIENCE || length > s.shortest + STAND_ASIDE_SLACK {
+                    self.refused.push(who);
+                    self.stood = None;
+                    return None;
+                }
+            }
+            _ => self.stood = Some(Standing { who, shortest: length, idle: 0.0 }),
+        }
+        Some(from + out_of_the_way(from, &self.make_way.nearest, clearance, Vector2::zeros()))
     }
 
     /// The leader poses `l` (k, k+1, k+2) with their headings replaced by the formation
@@ -1324,9 +1490,10 @@ impl FollowerController {
     /// The points the other robots tracked with the commands the plant applied up to this tick
     /// and whether the plant brakes them (the measurement's `tracked` and `lost` rows but this
     /// follower's, in the order of the `others` of the next [`Self::step`]: the leader first),
-    /// for that step: while the formation waits, a follower in formation in `filter` mode moves
-    /// out of the way of the follower farthest from its tracked point, if that is more than
-    /// 1 m. With none set it steps aside from the nearest robot instead.
+    /// for that step: in `filter` mode a follower in formation moves out of the way of the
+    /// follower more than 1 m from its tracked point whose way passes nearest it, and one not
+    /// in formation stands aside for a follower held farther back.
+    /// With none set it steps aside from the nearest robot instead, while the formation waits.
     pub fn set_others_tracked(&mut self, others: impl IntoIterator<Item = (Vector2<f64>, bool)>) {
         self.others_tracked.clear();
         self.others_lost.clear();
@@ -1450,8 +1617,10 @@ impl FollowerController {
         let aimed = match &mut self.recovery {
             Some(rec) => {
                 let view = Others { at: others, tracked: &self.others_tracked, lost: &self.others_lost };
-                let w = rec.give_way(q[0], &own, leader.pace, &view, t);
-                Reference { pose: Pose::new(w.x, w.y, reference.pose.z), input: reference.input }
+                match rec.give_way(q[0], &own, leader.pace, &view, t) {
+                    Aim::Track(w) => Reference { pose: Pose::new(w.x, w.y, reference.pose.z), input: reference.input },
+                    Aim::Stand(w) => Reference { pose: Pose::new(w.x, w.y, own.z), input: Command::zeros() },
+                }
             }
             None => reference,
         };
@@ -1775,7 +1944,7 @@ mod tests {
             let mut last = slot;
             let mut moved: f64 = 0.0;
             for _ in 0..ticks {
-                let w = rec.give_way(slot, own, pace, &Others::measured(others), t);
+                let w = rec.give_way(slot, own, pace, &Others::measured(others), t).point();
                 moved = moved.max((w - last).norm());
                 last = w;
             }
@@ -1798,18 +1967,18 @@ mod tests {
         // Once the formation stops waiting the shift goes back to zero.
         let mut rec = Recovery::new(&s);
         for _ in 0..100 {
-            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t);
+            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t).point();
         }
         for _ in 0..50 {
-            rec.give_way(slot, &own, 1.0, &Others::measured(&other), t);
+            rec.give_way(slot, &own, 1.0, &Others::measured(&other), t).point();
         }
-        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t), slot);
+        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t).point(), slot);
         // A follower that missed ticks starts again from its slot, not from a stale shift.
         for _ in 0..100 {
-            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t);
+            rec.give_way(slot, &own, 0.3, &Others::measured(&other), t).point();
         }
         rec.forget();
-        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t), slot);
+        assert_eq!(rec.give_way(slot, &own, 1.0, &Others::measured(&other), t).point(), slot);
     }
 
     #[test]
@@ -1828,7 +1997,7 @@ mod tests {
             let others = Others { at: &at, tracked: &tracked, lost: &lost };
             let mut me = own;
             for _ in 0..200 {
-                let w = rec.give_way(slot, &me, pace, &others, t);
+                let w = rec.give_way(slot, &me, pace, &others, t).point();
                 me = Pose::new(w.x, w.y, 0.0);
             }
             me.xy() - slot
@@ -1851,7 +2020,7 @@ mod tests {
         let others = Others { at: &at, tracked: &tracked, lost: &[false; 3] };
         let mut me = own;
         for _ in 0..200 {
-            let w = rec.give_way(slot, &me, 1.0, &others, t);
+            let w = rec.give_way(slot, &me, 1.0, &others, t).point();
             me = Pose::new(w.x, w.y, 0.0);
         }
         assert!((me.xy() - slot - shift).norm() < 1e-9, "{me:?}");
@@ -1860,8 +2029,99 @@ mod tests {
         let ahead = [Vector2::new(-2.0, 0.3), Vector2::new(5.0, 5.0)];
         let others =
             Others { at: &ahead, tracked: &[Vector2::new(2.0, 0.3), Vector2::new(5.0, 5.0)], lost: &[false; 2] };
-        let w = (0..200).map(|_| rec.give_way(slot, &own, 0.3, &others, t)).last();
+        let w = (0..200).map(|_| rec.give_way(slot, &own, 0.3, &others, t).point()).last();
         assert_eq!(w, Some(slot));
+    }
+
+    #[test]
+    fn a_follower_not_in_formation_stands_aside_for_one_held_farther_back() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let slot = Vector2::new(0.0, 0.0);
+        // This follower 1.2 m from its point; the other 4 m from its own, its way (no
+        // obstacles: the straight line) passing 0.3 m from this one.
+        let own = Pose::new(0.0, -1.2, 0.0);
+        let at = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, -0.9)];
+        let tracked = [Vector2::new(5.0, 5.0), Vector2::new(2.0, -0.9)];
+        let clearance = s.ioaa.d_s + s.ioaa.margin + MAKE_WAY_SLACK;
+        let mut rec = Recovery::new(&s);
+        let others = Others { at: &at, tracked: &tracked, lost: &[false; 2] };
+        // It stands out of the way by what is missing of two robots' clearance, and once
+        // there it stands where it is, though 1.7 m from its point.
+        let aside = own.xy() + Vector2::new(0.0, -(clearance - 0.3));
+        let w = rec.give_way(slot, &own, 1.0, &others, t);
+        assert!(matches!(w, Aim::Stand(p) if (p - aside).norm() < 1e-12), "{w:?}");
+        let there = Pose::new(aside.x, aside.y, 0.0);
+        for _ in 0..100 {
+            assert_eq!(rec.give_way(slot, &there, 1.0, &others, t), Aim::Stand(aside));
+        }
+        // Not for one held back less than STAND_ASIDE_MARGIN farther (1.5 m against 1.2), nor
+        // for a lost one: it tracks its point (too far from it to make way).
+        let nearer = [Vector2::new(5.0, 5.0), Vector2::new(-0.5, -0.9)];
+        let tracked_nearer = [Vector2::new(5.0, 5.0), Vector2::new(1.0, -0.9)];
+        for (at, tracked, lost) in [(&nearer, &tracked_nearer, [false; 2]), (&at, &tracked, [false, true])] {
+            let mut rec = Recovery::new(&s);
+            let others = Others { at, tracked, lost: &lost };
+            assert_eq!(rec.give_way(slot, &own, 1.0, &others, t), Aim::Track(slot));
+        }
+        // A way that passes beyond two robots' clearance plus STAND_ASIDE_RANGE: no standing.
+        let far = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, 0.1)];
+        let tracked_far = [Vector2::new(5.0, 5.0), Vector2::new(2.0, 0.1)];
+        let mut rec = Recovery::new(&s);
+        let others = Others { at: &far, tracked: &tracked_far, lost: &[false; 2] };
+        assert!(1.3 > clearance + STAND_ASIDE_RANGE + 0.1);
+        assert_eq!(rec.give_way(slot, &own, 1.0, &others, t), Aim::Track(slot));
+    }
+
+    #[test]
+    fn a_follower_stands_aside_only_while_the_other_gets_nearer_its_point() {
+        let s = Scenario::load("paper-part1", &[]).unwrap_or_else(|e| panic!("{e}"));
+        let t = s.period;
+        let slot = Vector2::new(0.0, 0.0);
+        let own = Pose::new(0.0, -1.2, 0.0);
+        let tracked = [Vector2::new(5.0, 5.0), Vector2::new(2.0, -0.9)];
+        let lost = [false; 2];
+        let stands = |w: Aim| matches!(w, Aim::Stand(_));
+        let ticks = (STAND_ASIDE_PATIENCE / t).round() as usize;
+        // The other, 4 m from its point with its way through this follower, stands still (held
+        // by something else): this one stands aside for STAND_ASIDE_PATIENCE, then tracks its
+        // point again, and stays refused while the other is held.
+        let still = [Vector2::new(5.0, 5.0), Vector2::new(-2.0, -0.9)];
+        let others = Others { at: &still, tracked: &tracked, lost: &lost };
+        let mut rec = Recovery::new(&s);
+        for i in 0..ticks {
+            assert!(stands(rec.give_way(slot, &own, 1.0, &others, t)), "tick {i}");
+        }
+        for _ in 0..3 {
+            rec.give_way(slot, &own, 1.0, &others, t);
+        }
+        for _ in 0..500 {
+            assert_eq!(rec.give_way(slot, &own, 1.0, &others, t), Aim::Track(slot));
+        }
+        // Back within GIVE_WAY_FROM of its point, the other is no longer refused: held again,
+        // it is stood aside for.
+        let back = [Vector2::new(5.0, 5.0), Vector2::new(1.5, -0.9)];
+        rec.give_way(slot, &own, 1.0, &Others { at: &back, tracked: &tracked, lost: &lost }, t);
+        assert!(stands(rec.give_way(slot, &own, 1.0, &others, t)));
+        // Getting nearer its point at 0.5 m/s (0.2 m every 0.4 s), it is stood aside for as
+        // long as its way passes this follower: 3 s, beyond STAND_ASIDE_PATIENCE.
+        let mut rec = Recovery::new(&s);
+        for i in 0..300 {
+            let at = [Vector2::new(5.0, 5.0), Vector2::new(-2.0 + 0.5 * t * i as f64, -0.9)];
+            let others = Others { at: &at, tracked: &tracked, lost: &lost };
+            assert!(stands(rec.give_way(slot, &own, 1.0, &others, t)), "tick {i}");
+        }
+        // Its point going away at 1 m/s (its way 0.01 m longer a tick): stood aside for until
+        // the way is STAND_ASIDE_SLACK longer than it was, well within STAND_ASIDE_PATIENCE.
+        let mut rec = Recovery::new(&s);
+        let ticks = (STAND_ASIDE_SLACK / t).round() as usize;
+        let standing = (0..ticks + 3)
+            .take_while(|&i| {
+                let away = [Vector2::new(5.0, 5.0), Vector2::new(2.0 + t * i as f64, -0.9)];
+                stands(rec.give_way(slot, &own, 1.0, &Others { at: &still, tracked: &away, lost: &lost }, t))
+            })
+            .count();
+        assert!((ticks - 1..=ticks + 1).contains(&standing), "{standing} ticks");
     }
 
     #[test]

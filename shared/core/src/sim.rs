@@ -201,10 +201,25 @@ mod tests {
         run("paper-part1", &["duration=40", &format!("obstacles=[{positions}]")]).0
     }
 
+    /// [`part1_field`] with measurement noise on (as `formation sweep --noise`).
+    fn part1_noise_field(positions: &str) -> Summary {
+        run("paper-part1", &["duration=40", "noise.enabled=true", &format!("obstacles=[{positions}]")]).0
+    }
+
     /// A 40 s run of an eight-follower wedge on the branch-b1 path with noise (as `formation
     /// sweep --scenario branch-b1 --wedge 8 --noise`) among the obstacles at `positions`.
     fn wedge_noise_field(positions: &str) -> Summary {
-        let set = ["duration=40".into(), "noise.enabled=true".into(), format!("obstacles=[{positions}]")];
+        wedge_field_with("noise.enabled=true", positions)
+    }
+
+    /// [`wedge_noise_field`] without noise (as `formation sweep --scenario branch-b1 --wedge 8`).
+    fn wedge_field(positions: &str) -> Summary {
+        wedge_field_with("noise.enabled=false", positions)
+    }
+
+    /// The wedge run of [`wedge_noise_field`] with `noise` set.
+    fn wedge_field_with(noise: &str, positions: &str) -> Summary {
+        let set = ["duration=40".into(), noise.into(), format!("obstacles=[{positions}]")];
         let s = Scenario::load("branch-b1", &set).and_then(|s| s.with_wedge(8)).unwrap_or_else(|e| panic!("{e}"));
         Simulation::new(&s).run(&mut std::io::sink(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"))
     }
@@ -222,6 +237,13 @@ mod tests {
             }
         }
         assert!(s.min_robot_distance.as_ref().is_some_and(|p| p.distance >= 0.6), "{:?}", s.min_robot_distance);
+    }
+
+    /// No follower was ever `limit` (m) or more from the point it tracked.
+    fn assert_followers_within(s: &Summary, limit: f64) {
+        for (name, r) in s.robots.0.iter().filter(|(name, _)| name != "leader") {
+            assert!(r.max_deviation < limit, "{name}: {r:?}");
+        }
     }
 
     #[test]
@@ -271,17 +293,11 @@ mod tests {
         // Sweep seed 424242 with noise, field 79: the formation stopped for f2, which had to
         // pass the first obstacle on the side where the leader stood waiting, 0.6 m from it;
         // f2 stood 2.5-2.8 m from the point it tracked for the last 15 s. The leader makes way.
-        let s = run(
-            "paper-part1",
-            &[
-                "duration=40",
-                "noise.enabled=true",
-                "obstacles=[{position=[14.6902325131698,12.142239512366277]},\
-                 {position=[19.623574000979726,13.208112896428732]},\
-                 {position=[13.39838542281734,11.575202821290748]}]",
-            ],
-        )
-        .0;
+        let s = part1_noise_field(
+            "{position=[14.6902325131698,12.142239512366277]},\
+             {position=[19.623574000979726,13.208112896428732]},\
+             {position=[13.39838542281734,11.575202821290748]}",
+        );
         assert_kept_clear_and_back(&s, false);
     }
 
@@ -332,9 +348,58 @@ mod tests {
              {position=[1.2307196268047074,11.655430107666273]}",
         );
         assert_kept_clear_and_back(&summary, false);
-        for (name, r) in summary.robots.0.iter().skip(1) {
-            assert!(r.max_deviation < 3.0, "{name}: {r:?}");
-        }
+        assert_followers_within(&summary, 3.0);
+    }
+
+    #[test]
+    fn two_followers_in_each_others_way_let_the_one_farther_back_go_first() {
+        // Two-follower sweep seed 298914, field 148: the leader backed up beside a wall of three
+        // overlapping obstacles; f2's point slid round the far side of the wall while f2 stood
+        // at its north-east end, 0.6 m from f1, whose own point lay 1.0-1.1 m off beyond f2.
+        // f1 made way by moving the point it aimed at, which hardly moved f1 (not at that
+        // point): 0.58 to 0.74 m from f2's way in 1.5 s; then f2 went round at 5 m/s, 3.38 m
+        // from its point. f1 stands aside for f2, held farther back.
+        let s = part1_field(
+            "{position=[13.300970832651977,12.854366945098182]},\
+             {position=[13.837244093120553,11.653427967127447]},\
+             {position=[14.085205729601043,10.619661738869395]}",
+        );
+        assert_kept_clear_and_back(&s, false);
+        assert_followers_within(&s, 3.0);
+    }
+
+    #[test]
+    fn a_follower_does_not_stand_aside_for_one_whose_point_goes_away() {
+        // Wedge sweep seed 744617, field 38 (a seed run only after the patience of standing
+        // aside was written): f1, 1.3 m from its point in the gap of three obstacles, stood
+        // aside for f2 while f2's point went away (its way 1.9 → 3.0 m in 2 s); then, released,
+        // f1 stood where standing had put it, and both stood to the end, f2 3.56 m from its
+        // point. f1 stops standing once f2's way is STAND_ASIDE_SLACK longer.
+        let s = wedge_field(
+            "{position=[0.8245021555168011,12.995600000000193]},\
+             {position=[2.5296658491429085,12.535000000000181]},\
+             {position=[2.388176269875926,13.162200000000198]}",
+        );
+        assert_kept_clear_and_back(&s, false);
+        assert_followers_within(&s, 3.0);
+    }
+
+    #[test]
+    fn two_followers_each_in_the_others_way_do_not_wait_for_each_other_for_good() {
+        // Two-follower sweep seed 944754 with noise, field 190 (a seed run only after stand
+        // aside was written): both followers came round the east side of three obstacles, f1
+        // (2.9 m from its point, to the north-west) south of f2 (2.1 m from its point, to the
+        // west), each one's way round through the other. Neither was in formation, so neither
+        // made way; the formation stopped for them and they stood, the safety layer holding
+        // each short of the other, from 20 s to the end: f1 3.43 m from its point at 40 s.
+        // f2, held less far back, stands aside for f1, and both are back.
+        let s = part1_noise_field(
+            "{position=[13.448101169301626,9.83817261015775]},\
+             {position=[12.564849541415816,10.783180484630751]},\
+             {position=[10.896065504066385,9.881403653647835]}",
+        );
+        assert_kept_clear_and_back(&s, false);
+        assert_followers_within(&s, 3.0);
     }
 
     #[test]
