@@ -369,6 +369,22 @@ mod tests {
     }
 
     #[test]
+    fn a_follower_does_not_stand_aside_for_good_for_one_held_by_something_else() {
+        // Two-follower sweep seed 67006 with noise, field 156: f2 was held, 2.5 m from its
+        // point, by a leader boxed in among three obstacles; f1, standing aside for f2 with no
+        // bound, stood for the last 14 s in the leader's way, and at the end f2 was 2.45 m from
+        // its point and the leader 3.47 m from its reference. f1 stops standing when f2 does
+        // not come (STAND_ASIDE_PATIENCE or STAND_ASIDE_SLACK: either alone ends it here).
+        let s = part1_noise_field(
+            "{position=[16.02322013001972,14.602074483231384]},\
+             {position=[16.853958129595558,13.292511232614727]},\
+             {position=[14.88864712316405,14.727275094504146]}",
+        );
+        assert_kept_clear_and_back(&s, false);
+        assert_followers_within(&s, 3.0);
+    }
+
+    #[test]
     fn a_follower_does_not_stand_aside_for_one_whose_point_goes_away() {
         // Wedge sweep seed 744617, field 38 (a seed run only after the patience of standing
         // aside was written): f1, 1.3 m from its point in the gap of three obstacles, stood
